@@ -1,7 +1,8 @@
 """The one Parquet writer: atomic, deterministic, with provenance in the schema metadata.
 
-Files are written with pyarrow (zstd) to a temporary file beside the target, then renamed, so
-a failed run never leaves a half-written file. Provenance (inputs and their sha256, reader and
+Files are written with pyarrow (zstd; float columns BYTE_STREAM_SPLIT, the other columns
+dictionary-encoded) to a temporary file beside the target, then renamed, so a failed run never
+leaves a half-written file. Provenance (inputs and their sha256, reader and
 parameters, package and schema versions) is stored as JSON under the metadata key
 ``b"boresight"``; keys are sorted and no clock time is recorded, so the same inputs give the
 same bytes.
@@ -120,10 +121,14 @@ def write_parquet(df: pd.DataFrame | pa.Table, path: str | os.PathLike, prov: di
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
-        # dictionary pages pay for ids and flags, not for measured floats (rarely repeated)
+        # dictionary pages pay for ids and flags, not for measured floats (rarely repeated);
+        # floats are byte-stream split (each byte plane apart), which zstd compresses both
+        # faster and about 10 % smaller than plain floats
+        floats = [f.name for f in schema if pa.types.is_floating(f.type)]
         dict_cols = [f.name for f in schema if not pa.types.is_floating(f.type)]
         with system_memory_pool(), pq.ParquetWriter(
                 tmp, schema, compression="zstd", use_dictionary=dict_cols,
+                use_byte_stream_split=floats or False,
                 write_statistics=True, memory_pool=pa.system_memory_pool()) as writer:
             for part in _row_groups(df, schema):
                 writer.write_table(part, row_group_size=ROW_GROUP_ROWS)

@@ -58,3 +58,70 @@ def test_consume_gives_the_same_recording_and_takes_the_inputs(seed, n):
     pd.testing.assert_frame_equal(r1.samples, r2.samples)
     assert r1.counts == r2.counts and r1.meta == r2.meta
     assert len(a) == 2 and b == {}               # consume takes every entry, default keeps them
+
+
+def _as_arrow_columns(a, chunk):
+    """Columns of ``a`` as chunked pyarrow arrays, NaN as null (what the CSV parser gives)."""
+    import pyarrow as pa
+    out = []
+    for j in range(a.shape[1]):
+        col = a[:, j]
+        parts = [pa.array(col[i:i + chunk], from_pandas=True) for i in range(0, len(col), chunk)]
+        out.append(pa.chunked_array(parts, type=pa.float64()))
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(2, 60), chunk=st.integers(1, 25),
+       axes=st.sampled_from(["RAS", "RSP", "ARI", "LPS"]),
+       unit=st.sampled_from(["m", "cm", "mm"]))
+def test_arrow_columns_give_the_same_samples_as_arrays(seed, n, chunk, axes, unit):
+    """Parsed Arrow columns (nulls for missing cells, any chunking) and numpy arrays (NaN)
+    are two spellings of one input: the samples, counts and flags must be equal."""
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.uniform(0, 10, n))
+    s = _sensors(rng, n, nan_rows=(0,), zero_rows=(n - 1,))
+    s["m1"]["position"][rng.random((n, 3)) < 0.2] = np.nan
+    arrow = {"head": {"position": _as_arrow_columns(s["head"]["position"], chunk),
+                      "quaternion": _as_arrow_columns(s["head"]["quaternion"], chunk)},
+             "m1": {"position": _as_arrow_columns(s["m1"]["position"], chunk)}}
+    r1 = build_samples("x.csv", t, s, reader="test", axes=axes, position_unit=unit)
+    r2 = build_samples("x.csv", t, arrow, reader="test", axes=axes, position_unit=unit)
+    pd.testing.assert_frame_equal(r1.samples, r2.samples)
+    assert r1.counts == r2.counts
+    assert r1.table.equals(r2.table)
+
+
+def test_literal_nan_in_arrow_columns_is_missing():
+    """A NaN value (not null) in an Arrow column counts as missing like a null, and the
+    output holds it as null: hand-made three-row column."""
+    import pyarrow as pa
+    t = np.array([0.0, 1.0, 2.0])
+    x = pa.chunked_array([pa.array([1.0, float("nan")]), pa.array([None], pa.float64())])
+    cols = [x, pa.chunked_array([pa.array([1.0, 1.0, 1.0])]),
+            pa.chunked_array([pa.array([1.0, 1.0, 1.0])])]
+    rec = build_samples("x.csv", t, {"m": {"position": cols}}, reader="test",
+                        position_unit="cm")
+    assert rec.counts.partial == 2 and rec.counts.dropouts == 0
+    assert rec.table.column("x_m").null_count == 2
+    np.testing.assert_array_equal(rec.samples["x_m"].to_numpy(), [0.01, np.nan, np.nan])
+    assert (rec.samples["flags"].to_numpy() & Flag.DROPOUT).tolist() == [0, 4, 4]
+
+
+def test_recording_table_and_samples_agree_and_follow_assignment():
+    """The Arrow table and the DataFrame are two views; assigning one replaces the other."""
+    import pyarrow as pa
+    rng = np.random.default_rng(1)
+    n = 20
+    rec = build_samples("x.csv", np.arange(n) / 10, _sensors(rng, n), reader="test")
+    df = rec.samples
+    # missing values: null in Arrow, NaN in pandas (the marker has no quaternion)
+    assert rec.table.column("qw").null_count == n and df["qw"].isna().sum() == n
+    df = df.copy()
+    df.loc[0, "flags"] = 99
+    rec.samples = df
+    assert rec.table.column("flags")[0].as_py() == 99
+    tab = rec.table
+    rec.table = tab.set_column(tab.schema.get_field_index("flags"), "flags",
+                               pa.array(np.full(len(tab), 7, np.uint16)))
+    assert (rec.samples["flags"] == 7).all() and len(rec) == 2 * n

@@ -60,3 +60,22 @@ def test_json_and_text_atomic(tmp_path):
     atomic_write_text(tmp_path / "d" / "t.txt", "hello")
     assert (tmp_path / "d" / "t.txt").read_text() == "hello"
     assert [f for f in os.listdir(tmp_path / "d")] == ["t.txt"]
+
+
+def test_floats_are_byte_stream_split_and_read_back_bit_exact(tmp_path):
+    """Float columns are stored BYTE_STREAM_SPLIT (ids dictionary-encoded); the values read
+    back are the same bits, NaN included (compared with the frame written)."""
+    import pyarrow.parquet as pq
+    rng = np.random.default_rng(3)
+    df = _df()
+    df["x_m"] = rng.normal(size=10) * 1e-300      # subnormal-range values survive too
+    df.loc[3, "x_m"] = np.nan
+    p = tmp_path / "s.parquet"
+    write_parquet(df, p, provenance(stage="test"))
+    meta = pq.ParquetFile(p).metadata.row_group(0)
+    enc = {meta.column(i).path_in_schema: meta.column(i).encodings
+           for i in range(meta.num_columns)}
+    assert "BYTE_STREAM_SPLIT" in enc["x_m"] and "BYTE_STREAM_SPLIT" in enc["t_s"]
+    assert "BYTE_STREAM_SPLIT" not in enc["trial"]
+    back = read_parquet(p)
+    assert back["x_m"].to_numpy().tobytes() == df["x_m"].to_numpy().tobytes()

@@ -20,7 +20,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from .quaternion import matrix_to_quat, quat_conjugate, quat_multiply
 
 CANONICAL_AXES = "RAS"
 
@@ -64,12 +63,18 @@ def remap_positions(pos: np.ndarray, axes: str) -> np.ndarray:
 
 
 def remap_quaternions(q: np.ndarray, axes: str) -> np.ndarray:
-    """Sensor-to-source quaternions ``(N, 4)`` to sensor-to-world (RAS), ``M' q M'^-1``."""
+    """Sensor-to-source quaternions ``(N, 4)`` to sensor-to-world (RAS), ``M' q M'^-1``.
+
+    Conjugating a rotation by the proper rotation ``M'`` keeps its angle and turns its axis:
+    the quaternion ``(w, v)`` becomes ``(w, M' v)``, which is computed directly (one matrix
+    product for all rows, no quaternion products).
+    """
     m = axes_matrix(axes)
     if m.shape[1] != 3:
         raise InputError("orientation needs three axis letters", key="axes")
     mp = m * np.linalg.det(m)
-    if np.allclose(mp, np.eye(3)):
-        return np.asarray(q, dtype=float).copy()
-    qm = matrix_to_quat(mp)
-    return quat_multiply(quat_multiply(qm, q), quat_conjugate(qm))
+    q = np.asarray(q, dtype=float)
+    out = np.array(q, dtype=float, copy=True)
+    if not np.allclose(mp, np.eye(3)):
+        out[..., 1:] = q[..., 1:] @ mp.T
+    return out

@@ -329,10 +329,13 @@ def _trial_from_scans(path: Path):
 
 def _restore_flags(rec: Recording, arrays: dict, flags_in: dict, t: np.ndarray) -> None:
     """OR the exported flags back into the kept rows (same keep rule as build_samples)."""
-    s = rec.samples
-    out = s["flags"].to_numpy().copy()
-    codes = s["sensor"].cat.codes.to_numpy()
-    cats = list(s["sensor"].cat.categories)
+    import pyarrow as pa
+
+    tab = rec.table
+    out = tab.column("flags").to_numpy().copy()
+    sensor = tab.column("sensor").to_pandas()
+    codes = sensor.cat.codes.to_numpy()
+    cats = list(sensor.cat.categories)
     for name, f in flags_in.items():
         d = arrays[name]
         vals = np.concatenate([v for v in (d["position"], d["quaternion"]) if v is not None],
@@ -343,7 +346,8 @@ def _restore_flags(rec: Recording, arrays: dict, flags_in: dict, t: np.ndarray) 
         rows = np.flatnonzero(codes == cats.index(name))
         if len(rows) == len(fk):
             out[rows] |= fk.astype(np.uint16)
-    s["flags"] = out.astype(np.uint16)
+    rec.table = tab.set_column(tab.schema.get_field_index("flags"), "flags",
+                               pa.array(out.astype(np.uint16)))
 
 
 # =========================================================================== export

@@ -315,25 +315,24 @@ def _read_tracking(path, options, lines, cells, offset) -> Recording:
     else:
         raise ReaderError("no Time column and no Export Frame Rate to compute it from",
                           path=path, line=len(lines))
+    # position and quaternion columns go to build_samples as the parsed Arrow columns
+    # (missing cells null): columns that no unit, sign or dropped row changes are not copied
     sensors = {}
     for role, ob, pcols, rcols in plan:
         d = {"position": None, "quaternion": None}
         if pcols is not None:
-            d["position"] = columns_to_array(table, [colnames[j] for j in pcols])
+            d["position"] = [table.column(colnames[j]) for j in pcols]
         if rcols is not None:
-            r = columns_to_array(table, [colnames[j] for j in rcols])
             if euler:
+                r = columns_to_array(table, [colnames[j] for j in rcols])
                 d["quaternion"] = _euler_to_quat(r, rot_type, conv)
+                del r
             else:
-                d["quaternion"] = r[:, [3, 0, 1, 2]]
-            del r
+                x, y, z, w = (table.column(colnames[j]) for j in rcols)
+                d["quaternion"] = [w, x, y, z]
         sensors[role] = d
         del d
-    # the parsed table goes before the samples are built, and build_samples(consume=True)
-    # frees each sensor's arrays as it fills the output: input and output are never alive
-    # in full at the same time
     del table
-    _release_arrow_memory()
     fields = {ob["sensor"]: sorted(ob["fields"]) for ob in objects.values()}
     extra = {"motive": meta, "rotation_type": rot_type, "euler_convention": conv if euler
              else None, "object_types": {ob["sensor"]: ob["type"] for ob in objects.values()},

@@ -22,7 +22,7 @@ HMD log) is NaN; ``Recording.meta["provides"]`` says which groups are present.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field, asdict
+from dataclasses import dataclass, asdict
 from os import PathLike
 
 import numpy as np
@@ -71,14 +71,20 @@ class Counts:
         return asdict(self)
 
 
-@dataclass
 class Recording:
     """A tracker file read into the canonical schema.
 
     Attributes
     ----------
+    table : pyarrow.Table
+        Canonical samples (see module docstring) as Arrow: metres and seconds, RAS world
+        frame, a missing value as null. This is what the store writes; the readers build it
+        without copying the parsed columns where they can.
     samples : DataFrame
-        Canonical samples (see module docstring), metres and seconds, RAS world frame.
+        The same samples as pandas (missing values NaN, ids categorical), converted from
+        ``table`` on first use and kept. A DataFrame changed in place must be assigned back
+        (``rec.samples = df``), which makes it the source of ``table`` from then on; assigning
+        ``rec.table`` likewise replaces both.
     meta : dict
         ``reader``, ``source``, ``options``, ``nominal_rate_hz``, ``effective_rate_hz``,
         ``provides`` (subset of ``["position", "orientation"]``), ``sensors``, ``source_axes``,
@@ -86,9 +92,37 @@ class Recording:
     counts : Counts
     """
 
-    samples: pd.DataFrame
-    meta: dict = field(default_factory=dict)
-    counts: Counts = field(default_factory=Counts)
+    def __init__(self, samples: pd.DataFrame | None = None, meta: dict | None = None,
+                 counts: Counts | None = None, *, table=None):
+        if (samples is None) == (table is None):
+            raise TypeError("Recording needs exactly one of samples (DataFrame) or table")
+        self._df = samples
+        self._table = table
+        self.meta = {} if meta is None else meta
+        self.counts = Counts() if counts is None else counts
+
+    @property
+    def samples(self) -> pd.DataFrame:
+        if self._df is None:
+            self._df = self._table.to_pandas(split_blocks=True)
+        return self._df
+
+    @samples.setter
+    def samples(self, df: pd.DataFrame) -> None:
+        self._df = df
+        self._table = None
+
+    @property
+    def table(self):
+        if self._table is None:
+            import pyarrow as pa
+            self._table = pa.Table.from_pandas(self._df, preserve_index=False)
+        return self._table
+
+    @table.setter
+    def table(self, table) -> None:
+        self._table = table
+        self._df = None
 
     def summary(self) -> str:
         """One line per file: rows read/kept, dropouts, timestamp problems, rates."""
@@ -102,6 +136,13 @@ class Recording:
                 f"{c.nonmonotonic_timestamps} non-monotonic timestamps, {c.out_of_range} out of "
                 f"range; rate nominal {f(nom)} Hz, effective {f(eff)} Hz")
 
+    def __len__(self) -> int:
+        return self._table.num_rows if self._table is not None else len(self._df)
+
+    def __repr__(self) -> str:
+        return (f"Recording({self.meta.get('source', '?')!r}, reader="
+                f"{self.meta.get('reader', '?')!r}, rows={len(self)}, "
+                f"sensors={self.meta.get('sensors')})")
 
 def unit_factor(unit: str, table: dict, key: str, path=None) -> float:
     """Scale factor of ``unit`` from ``table``; :class:`InputError` naming the key otherwise."""
@@ -149,150 +190,159 @@ def build_samples(
     t : (N,) array
         Timestamps of the frames in ``time_unit`` (NaN allowed: such rows are dropouts).
     sensors : dict
-        ``name -> {"position": (N, 2|3) or None, "quaternion": (N, 4) or None}`` in source units
-        and axes; quaternions scalar first, sensor to source. A row whose values are all NaN or
-        all exactly zero is a dropout and dropped; a row with some NaN is kept and flagged.
+        ``name -> {"position": P or None, "quaternion": Q or None}`` in source units and axes;
+        quaternions scalar first, sensor to source. ``P`` is an ``(N, 2|3)`` array, or a list
+        of 2 or 3 columns; ``Q`` an ``(N, 4)`` array or a list of 4 columns ``w, x, y, z``. A
+        column is a 1-D float array or a pyarrow (chunked) float64 array with nulls for
+        missing values; Arrow columns pass into the output without a copy when no unit,
+        sign or dropped row changes them. A row whose values are all missing (NaN or null)
+        or all exactly zero is a dropout and dropped; a row with some missing is kept and
+        flagged ``DROPOUT``.
     axes : str
         Source axis letters (see :mod:`pipeline.geometry.frames`); 2 letters for planar data.
     consume : bool
         Take ownership of the arrays in ``sensors``: each entry is removed from ``sensors``
-        when it is read, and its arrays are released as soon as its rows are in the output.
-        A reader that holds no other reference to them then never has its whole input and
-        the whole output alive at once (peak memory on large files: the output alone is
-        ``8 x 8`` bytes per sample row). Default False: ``sensors`` is left untouched.
+        when it is read. Default False: ``sensors`` is left untouched. Input arrays are never
+        modified either way; the output may share their memory (no copy is made of a column
+        that passes unchanged), so they must not be modified after the call.
+
+    The samples are assembled as an Arrow table, one chunk per sensor and column
+    (:attr:`Recording.table`); a value missing in the output is null there and NaN in
+    :attr:`Recording.samples`.
     """
+    import pyarrow as pa
+
     path = str(path)
     tf = unit_factor(time_unit, TIME_UNITS, "time_unit", path)
     pf = unit_factor(position_unit, POSITION_UNITS, "position_unit", path)
-    t = np.asarray(t, dtype=float) * tf
+    t = np.asarray(t, dtype=float)
+    if tf != 1.0:
+        t = t * tf
     n = len(t)
     if n == 0:
         raise ReaderError("no samples in file", path=path)
     if not sensors:
         raise ReaderError("no sensor data found", path=path)
-    t0 = float(np.nanmin(t)) if np.isfinite(t).any() else 0.0
-    eff_rate = effective_rate(t)  # now, while its temporaries do not add to the output
+    finite_t = np.isfinite(t)
+    t0 = float(np.min(t[finite_t])) if finite_t.any() else 0.0
+    eff_rate = effective_rate(t)
     trial = trial if trial is not None else _stem(path)
 
-    # Two passes without per-row Python and without intermediate copies of the output: first
-    # each sensor's dropout mask and flags, then every output column is allocated once and
-    # filled sensor by sensor (large files have millions of rows).
     counts = Counts()
     provides = set()
-    names = list(sensors)
-    tbad = ~np.isfinite(t)
+    names = [str(k) for k in sensors]
+    keys = list(sensors)
+    tbad = ~finite_t
     ts = t - t0
+    ts_all = None                  # Arrow t_s and timestamp flags of a sensor keeping all rows
     amat = axes_matrix(axes)
-    pmap = [(int(np.flatnonzero(amat[:, j])[0]), float(amat[int(np.flatnonzero(amat[:, j])[0]),
-                                                              j])) for j in range(len(axes))]
-    plan = []
-    for code, name in enumerate(names):
-        d = sensors.pop(name) if consume else sensors[name]
-        pos = d.get("position")
-        quat = d.get("quaternion")
-        vals = []
-        if pos is not None:
-            pos = np.asarray(pos, dtype=float)
-            if pos.shape != (n, len(axes)):
-                raise ReaderError(f"sensor {name!r}: position has shape {pos.shape}, expected "
-                                  f"({n}, {len(axes)}) for axes {axes!r}", path=path)
-            vals += [pos[:, j] for j in range(pos.shape[1])]
-            provides.add("position")
-        if quat is not None:
-            quat = np.asarray(quat, dtype=float)
-            if quat.shape != (n, 4):
-                raise ReaderError(f"sensor {name!r}: quaternion has shape {quat.shape}, "
-                                  f"expected ({n}, 4)", path=path)
-            vals += [quat[:, j] for j in range(4)]
-            provides.add("orientation")
-        if not vals:
+    pmap = [(int(np.flatnonzero(amat[:, j])[0]), float(amat[:, j].sum()))
+            for j in range(len(axes))]
+    qmat = amat * np.linalg.det(amat) if len(axes) == 3 else None
+    q_identity = qmat is None or np.allclose(qmat, np.eye(3))
+    out = {c: [] for c in SAMPLE_COLUMNS}
+    sensor_dict = pa.array(names, pa.string())
+    trial_dict = pa.array([str(trial)], pa.string())
+    zeros_i32 = np.zeros(n, np.int32)
+    nulls = pa.nulls(n, pa.float64())    # sliced for every absent column (no copies)
+    for code, key in enumerate(keys):
+        name = names[code]
+        d = sensors.pop(key) if consume else sensors[key]
+        pcols = _as_columns(d.get("position"), len(axes), n, name, "position", path,
+                            f"({n}, {len(axes)}) for axes {axes!r}")
+        qcols = _as_columns(d.get("quaternion"), 4, n, name, "quaternion", path, f"({n}, 4)")
+        del d
+        cols = (pcols or []) + (qcols or [])
+        if not cols:
             continue
+        provides.update(["position"] if pcols else [])
+        provides.update(["orientation"] if qcols else [])
         anynan = np.zeros(n, bool)
-        zero_or_nan = np.ones(n, bool)   # every value NaN or exactly 0 (covers all-NaN)
-        for v in vals:
-            vn = np.isnan(v)
+        zero_or_nan = np.ones(n, bool)   # every value missing or exactly 0 (covers all-missing)
+        beyond = np.zeros(n, bool)       # a position farther than max_abs_position_m
+        literal_nan = []                 # Arrow columns holding NaN values (not nulls)
+        for j, c in enumerate(cols):
+            a = _to_numpy(c)
+            vn = np.isnan(a)
             anynan |= vn
-            zero_or_nan &= vn | (v == 0)
+            vn |= a == 0
+            zero_or_nan &= vn
+            if j < len(pcols or ()):
+                beyond |= np.abs(a) * abs(pf) > max_abs_position_m
+            if not isinstance(c, np.ndarray) and np.count_nonzero(np.isnan(a)) > c.null_count:
+                literal_nan.append(j)
+            del a, vn
         missing = zero_or_nan | tbad
         partial = anynan & ~missing
         keep = ~missing
-        counts.rows_read += n
-        counts.dropouts += int(missing.sum())
-        counts.partial += int(partial.sum())
         k = int(keep.sum())
+        counts.rows_read += n
+        counts.dropouts += n - k
+        counts.partial += int(partial.sum())
         counts.rows_kept += k
-        plan.append((code, pos, quat, keep, partial, k))
-    del d, pos, quat, vals
-    if not plan:
-        raise ReaderError("no position or orientation data found", path=path)
-
-    total = sum(p[5] for p in plan)
-    data = {c: np.empty(total) for c in ["t_s"] + POSITION_COLUMNS + QUAT_COLUMNS}
-    data["flags"] = np.zeros(total, dtype=np.uint16)
-    code_dtype = np.int8 if len(names) < 128 else (np.int16 if len(names) < 32768 else np.int32)
-    codes = np.empty(total, dtype=code_dtype)
-    qmat = amat * np.linalg.det(amat) if len(axes) == 3 else None
-    q_identity = qmat is None or np.allclose(qmat, np.eye(3))
-    start = 0
-    # entries are taken off the plan as they are written, so that (with ``consume``) each
-    # sensor's input is freed while the output fills instead of after it is complete
-    plan.reverse()
-    while plan:
-        code, pos, quat, keep, partial, k = plan.pop()
-        sl = slice(start, start + k)
-        start += k
         every = k == n
-        pick = (lambda a: a) if every else (lambda a: a[keep])
-        codes[sl] = code
-        tk = data["t_s"][sl]
-        tk[:] = pick(ts)
-        fk = data["flags"][sl]
-        fk[pick(partial)] |= np.uint16(Flag.DROPOUT)
-        if k > 1:
-            dt = np.diff(tk)
+        keep_arrow = None if every else pa.array(keep)
+
+        def pick(c):
+            if every:
+                return c
+            return c[keep] if isinstance(c, np.ndarray) else c.filter(keep_arrow)
+
+        # time and timestamp checks (shared by every sensor that keeps all rows)
+        if every and ts_all is not None:
+            t_arrow, dup, nonmono = ts_all
+        else:
+            tk = pick(ts)
+            dt = np.diff(tk) if k > 1 else np.empty(0)
             dup = np.flatnonzero(dt == 0) + 1
             nonmono = np.flatnonzero(dt < 0) + 1
-            fk[dup] |= np.uint16(Flag.DUPLICATE_TIME)
-            fk[nonmono] |= np.uint16(Flag.NONMONOTONIC_TIME)
-            counts.duplicate_timestamps += len(dup)
-            counts.nonmonotonic_timestamps += len(nonmono)
-        oor = np.zeros(k, bool)
-        if pos is not None:
-            done = set()
+            t_arrow = pa.array(tk)
+            if every:
+                ts_all = (t_arrow, dup, nonmono)
+        fk = np.zeros(k, np.uint16)
+        fk[pick(partial)] |= np.uint16(Flag.DROPOUT)
+        fk[dup] |= np.uint16(Flag.DUPLICATE_TIME)
+        fk[nonmono] |= np.uint16(Flag.NONMONOTONIC_TIME)
+        counts.duplicate_timestamps += len(dup)
+        counts.nonmonotonic_timestamps += len(nonmono)
+        oor = pick(beyond)
+        world = [None, None, None]
+        if pcols is not None:
             for j, (i, sign) in enumerate(pmap):
-                out = data[POSITION_COLUMNS[i]][sl]
-                np.multiply(pick(pos[:, j]), pf * sign, out=out)
-                oor |= np.abs(out) > max_abs_position_m
-                done.add(i)
-            for i in set(range(3)) - done:
-                data[POSITION_COLUMNS[i]][sl] = np.nan
-        else:
-            for c in POSITION_COLUMNS:
-                data[c][sl] = np.nan
-        if quat is not None:
-            qk = pick(quat)
+                world[i] = _scaled(pick(pcols[j]), pf * sign, j in literal_nan)
+        qout = [None] * 4
+        if qcols is not None:
+            qk = np.column_stack([_to_numpy(pick(c)) for c in qcols])
             qn = np.linalg.norm(qk, axis=1)
             oor |= np.isfinite(qn) & (np.abs(qn - 1.0) > 0.1)
             if not q_identity:
                 qk = remap_quaternions(qk, axes)
-            for i, c in enumerate(QUAT_COLUMNS):
-                data[c][sl] = qk[:, i]
-        else:
-            for c in QUAT_COLUMNS:
-                data[c][sl] = np.nan
+            qout = [pa.array(np.ascontiguousarray(qk[:, i]), from_pandas=True)
+                    for i in range(4)]
+            del qk, qn
         fk[oor] |= np.uint16(Flag.OUT_OF_RANGE)
         counts.out_of_range += int(oor.sum())
-        del pos, quat, keep, partial, pick, oor
-        qk = None
-        if consume:
-            release_freed_memory()
+        null_col = nulls.slice(0, k)
+        out["trial"].append(pa.DictionaryArray.from_arrays(pa.array(zeros_i32[:k]), trial_dict))
+        out["sensor"].append(pa.DictionaryArray.from_arrays(
+            pa.array(np.full(k, code, np.int32)), sensor_dict))
+        out["t_s"].append(t_arrow)
+        for c, v in zip(POSITION_COLUMNS + QUAT_COLUMNS, world + qout):
+            out[c].append(null_col if v is None else v)
+        out["flags"].append(pa.array(fk))
+        del pcols, qcols, cols, keep, partial, missing, beyond, oor, world, qout
+    if not out["flags"]:
+        raise ReaderError("no position or orientation data found", path=path)
 
-    # copy=False: keep the column arrays as they are (no consolidation into one 2-D block)
-    df = pd.DataFrame({
-        "trial": pd.Categorical.from_codes(np.zeros(total, np.int8), [trial]),
-        "sensor": pd.Categorical.from_codes(codes, names),
-        **data,
-    }, copy=False)
+    types = {"trial": pa.dictionary(pa.int32(), pa.string()),
+             "sensor": pa.dictionary(pa.int32(), pa.string()), "flags": pa.uint16()}
+    arrays = []
+    for c in SAMPLE_COLUMNS:
+        chunks = []
+        for v in out[c]:
+            chunks.extend(v.chunks if isinstance(v, pa.ChunkedArray) else [v])
+        arrays.append(pa.chunked_array(chunks, type=types.get(c, pa.float64())))
+    table = pa.Table.from_arrays(arrays, names=SAMPLE_COLUMNS)
     meta = {
         "reader": reader,
         "source": path,
@@ -308,9 +358,54 @@ def build_samples(
         "frames": n,
     }
     meta.update(extra_meta or {})
-    if consume:
-        release_freed_memory()
-    return Recording(samples=df, meta=meta, counts=counts)
+    return Recording(table=table, meta=meta, counts=counts)
+
+
+def _as_columns(v, width: int, n: int, name, what: str, path, expected: str):
+    """A position or quaternion input as a list of ``width`` columns of length ``n`` (or None)."""
+    if v is None:
+        return None
+    if isinstance(v, (list, tuple)):
+        cols = [c if _is_arrow(c) else np.asarray(c, dtype=float) for c in v]
+        if len(cols) != width or any(len(c) != n for c in cols) or any(
+                isinstance(c, np.ndarray) and c.ndim != 1 for c in cols):
+            raise ReaderError(f"sensor {name!r}: {what} has {len(cols)} columns of lengths "
+                              f"{[len(c) for c in cols]}, expected {expected}", path=path)
+        return cols
+    a = np.asarray(v, dtype=float)
+    if a.ndim != 2 or a.shape != (n, width):
+        raise ReaderError(f"sensor {name!r}: {what} has shape {a.shape}, expected {expected}",
+                          path=path)
+    return [a[:, j] for j in range(width)]
+
+
+def _is_arrow(c) -> bool:
+    import pyarrow as pa
+    return isinstance(c, (pa.Array, pa.ChunkedArray))
+
+
+def _arrow_float(c):
+    """A float column as pyarrow float64 (NaN as null); input arrays are not modified."""
+    import pyarrow as pa
+    return pa.array(c, type=pa.float64(), from_pandas=True)
+
+
+def _scaled(c, factor: float, literal_nan: bool = False):
+    """``c * factor`` as a pyarrow float64 column with missing values as null."""
+    if isinstance(c, np.ndarray):
+        return _arrow_float(c * factor if factor != 1.0 else c)
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    if literal_nan:                        # a NaN in the source is a missing value: null
+        c = pc.if_else(pc.is_nan(c), pa.scalar(None, pa.float64()), c)
+    return pc.multiply(c, pa.scalar(factor, pa.float64())) if factor != 1.0 else c
+
+
+def _to_numpy(c) -> np.ndarray:
+    """A column as a float numpy array, missing values NaN."""
+    if isinstance(c, np.ndarray):
+        return c
+    return np.asarray(c.to_numpy(zero_copy_only=False), dtype=float)
 
 
 def release_freed_memory() -> None:

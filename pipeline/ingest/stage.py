@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -24,20 +25,29 @@ from .recording import release_freed_memory
 log = logging.getLogger("boresight.ingest")
 
 
-def _samples_table(frames: list[pd.DataFrame]) -> pa.Table:
-    """Concatenate samples frames into one Arrow table with dictionary-encoded ids."""
-    tables = []
-    for df in frames:
-        t = pa.Table.from_pandas(df, preserve_index=False)
-        # int32 dictionary indices: pandas gives int8 codes for one category, and unifying
-        # the dictionaries of more than 127 trials would overflow them
+def _samples_table(tables: list[pa.Table | pd.DataFrame]) -> pa.Table:
+    """Concatenate samples tables (or DataFrames) into one, with one dictionary per id column."""
+    out = []
+    for t in tables:
+        if isinstance(t, pd.DataFrame):
+            t = pa.Table.from_pandas(t, preserve_index=False)
+        # int32 dictionary indices: a table from pandas has int8 codes for few categories,
+        # and unifying the dictionaries of more than 127 trials would overflow them
         for i, f in enumerate(t.schema):
             if pa.types.is_dictionary(f.type) and f.type.index_type != pa.int32():
                 t = t.set_column(i, f.name, t.column(i).cast(
                     pa.dictionary(pa.int32(), f.type.value_type)))
-        tables.append(t.replace_schema_metadata(None))
+        out.append(t.replace_schema_metadata(None))
+    tables = out
     table = pa.concat_tables(tables, promote_options="default").unify_dictionaries()
     return table.combine_chunks()
+
+
+def _with_trial(table: pa.Table, trial: str) -> pa.Table:
+    """``table`` with its trial column set to ``trial`` (the study's trial id)."""
+    ids = pa.DictionaryArray.from_arrays(pa.array(np.zeros(table.num_rows, np.int32)),
+                                         pa.array([trial], pa.string()))
+    return table.set_column(table.schema.get_field_index("trial"), "trial", ids)
 
 
 def ingest_study(study: Study | str, quiet: bool = False) -> dict:
@@ -53,9 +63,7 @@ def ingest_study(study: Study | str, quiet: bool = False) -> dict:
     sample_frames, trial_rows, inputs, lines = [], [], [], []
     for rf in files:
         rec = read(rf.path, format=fmt, **opts)
-        s = rec.samples
-        s["trial"] = pd.Categorical.from_codes(np.zeros(len(s), np.int32), [rf.trial])
-        sample_frames.append(s)
+        sample_frames.append(_with_trial(rec.table, rf.trial))
         sha = sha256_file(rf.path) if rf.path.is_file() else _sha_dir(rf.path)
         row = {"study": st.name, "subject": rf.fields.get("subject", ""),
                "session": rf.fields.get("session", ""), "trial": rf.trial}
@@ -93,17 +101,21 @@ def convert_file(src: str | os.PathLike, fmt: str | None, out: str | os.PathLike
                  options: dict | None = None) -> str:
     """Convert one tracker file to a samples Parquet file; returns the summary line."""
     options = dict(options or {})
-    rec = read(src, format=fmt, **options)
-    # what the reader freed on return (its parsed columns) goes back to the system before
-    # the samples are encoded, so that it does not add to the peak of the write
-    release_freed_memory()
-    sha = sha256_file(src) if Path(src).is_file() else _sha_dir(Path(src))
+    # the source is hashed in a second thread while it is read: the parse shares the cores
+    # with it, but building the samples runs on one core and leaves the other to the hash
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        sha = pool.submit(_sha, Path(src))
+        rec = read(src, format=fmt, **options)
+        # what the reader freed on return goes back to the system before the samples are
+        # encoded, so that it does not add to the peak of the write
+        release_freed_memory()
+        sha = sha.result()
     prov = provenance(stage="convert", reader=rec.meta.get("reader", fmt), options=options,
                       inputs=[{"path": os.path.basename(os.fspath(src)), "sha256": sha}],
                       counts=rec.counts.as_dict(),
                       nominal_rate_hz=rec.meta.get("nominal_rate_hz"),
                       effective_rate_hz=rec.meta.get("effective_rate_hz"))
-    write_parquet(rec.samples, out, prov)
+    write_parquet(rec.table, out, prov)
     return rec.summary()
 
 
@@ -114,6 +126,11 @@ def _constant_level(st: Study, factor: str) -> str:
 
 def _nan(v):
     return float("nan") if v is None else float(v)
+
+
+def _sha(path: Path) -> str:
+    """sha256 of a file, or of a folder's files (:func:`_sha_dir`)."""
+    return sha256_file(path) if path.is_file() else _sha_dir(path)
 
 
 def _sha_dir(path: Path) -> str:
