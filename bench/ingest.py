@@ -20,7 +20,7 @@ The last line printed is::
 
     ingest_MB_per_s=<x> ratio_vs_pyarrow_parse=<y> peak_mem_x_file=<z>
 
-Usage: ``python bench/ingest.py [--mb 200] [--repeat 3] [--keep DIR]``.
+Usage: ``python bench/ingest.py [--mb 200] [--repeat 5] [--keep DIR]``.
 """
 
 from __future__ import annotations
@@ -140,7 +140,7 @@ def run_child(mode: str, path: str, out: str) -> dict:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mb", type=float, default=200.0, help="approximate file size in MB")
-    ap.add_argument("--repeat", type=int, default=3, help="runs of each; fastest kept")
+    ap.add_argument("--repeat", type=int, default=5, help="runs of each; fastest kept")
     ap.add_argument("--keep", default=None, help="folder to keep the generated file in")
     args = ap.parse_args(argv)
     tmp = tempfile.TemporaryDirectory(prefix="boresight-bench-")

@@ -125,3 +125,20 @@ def test_recording_table_and_samples_agree_and_follow_assignment():
     rec.table = tab.set_column(tab.schema.get_field_index("flags"), "flags",
                                pa.array(np.full(len(tab), 7, np.uint16)))
     assert (rec.samples["flags"] == 7).all() and len(rec) == 2 * n
+
+
+def test_sensors_shared_among_threads_give_the_same_table(monkeypatch):
+    """Large inputs are split over threads by sensor; the result must be identical to the
+    one-thread build (forced here with a threshold of 0 rows)."""
+    import pipeline.ingest.recording as recording
+    rng = np.random.default_rng(11)
+    n = 200
+    t = np.arange(n) / 100.0
+    t[50] = np.nan                               # a dropout row in every sensor
+    sensors = {f"m{i}": {"position": rng.normal(size=(n, 3))} for i in range(7)}
+    sensors["m3"]["position"][10:20] = 0.0       # all-zero rows of one sensor
+    one = build_samples("x.csv", t, sensors, reader="test", axes="RSP")
+    monkeypatch.setattr(recording, "PARALLEL_ROWS", 0)
+    two = build_samples("x.csv", t, sensors, reader="test", axes="RSP")
+    assert one.table.equals(two.table) and one.counts == two.counts
+    assert one.counts.dropouts == 7 + 10        # hand count: row 50 per sensor, 10 zero rows

@@ -22,6 +22,7 @@ HMD log) is NaN; ``Recording.meta["provides"]`` says which groups are present.
 from __future__ import annotations
 
 import enum
+import os
 from dataclasses import dataclass, asdict
 from os import PathLike
 
@@ -232,19 +233,25 @@ def build_samples(
     provides = set()
     names = [str(k) for k in sensors]
     keys = list(sensors)
-    tbad = ~finite_t
-    ts = t - t0
-    ts_all = None                  # Arrow t_s and timestamp flags of a sensor keeping all rows
     amat = axes_matrix(axes)
-    pmap = [(int(np.flatnonzero(amat[:, j])[0]), float(amat[:, j].sum()))
-            for j in range(len(axes))]
     qmat = amat * np.linalg.det(amat) if len(axes) == 3 else None
-    q_identity = qmat is None or np.allclose(qmat, np.eye(3))
-    out = {c: [] for c in SAMPLE_COLUMNS}
-    sensor_dict = pa.array(names, pa.string())
-    trial_dict = pa.array([str(trial)], pa.string())
-    zeros_i32 = np.zeros(n, np.int32)
-    nulls = pa.nulls(n, pa.float64())    # sliced for every absent column (no copies)
+    ts = t - t0
+    dt = np.diff(ts)
+    ctx = {
+        "n": n, "ts": ts, "tbad": ~finite_t, "pf": pf, "axes": axes,
+        "max_abs": max_abs_position_m,
+        "pmap": [(int(np.flatnonzero(amat[:, j])[0]), float(amat[:, j].sum()))
+                 for j in range(len(axes))],
+        "q_identity": qmat is None or np.allclose(qmat, np.eye(3)),
+        # t_s and the timestamp checks of a sensor that keeps every row, shared by all such
+        "ts_all": (pa.array(ts), np.flatnonzero(dt == 0) + 1, np.flatnonzero(dt < 0) + 1),
+        "sensor_dict": pa.array(names, pa.string()),
+        "trial_dict": pa.array([str(trial)], pa.string()),
+        "zeros": np.zeros(n, np.int32),
+        "nulls": pa.nulls(n, pa.float64()),   # sliced for every absent column (no copies)
+    }
+    del dt
+    jobs = []
     for code, key in enumerate(keys):
         name = names[code]
         d = sensors.pop(key) if consume else sensors[key]
@@ -252,87 +259,30 @@ def build_samples(
                             f"({n}, {len(axes)}) for axes {axes!r}")
         qcols = _as_columns(d.get("quaternion"), 4, n, name, "quaternion", path, f"({n}, 4)")
         del d
-        cols = (pcols or []) + (qcols or [])
-        if not cols:
+        if pcols is None and qcols is None:
             continue
         provides.update(["position"] if pcols else [])
         provides.update(["orientation"] if qcols else [])
-        anynan = np.zeros(n, bool)
-        zero_or_nan = np.ones(n, bool)   # every value missing or exactly 0 (covers all-missing)
-        beyond = np.zeros(n, bool)       # a position farther than max_abs_position_m
-        literal_nan = []                 # Arrow columns holding NaN values (not nulls)
-        for j, c in enumerate(cols):
-            a = _to_numpy(c)
-            vn = np.isnan(a)
-            anynan |= vn
-            vn |= a == 0
-            zero_or_nan &= vn
-            if j < len(pcols or ()):
-                beyond |= np.abs(a) * abs(pf) > max_abs_position_m
-            if not isinstance(c, np.ndarray) and np.count_nonzero(np.isnan(a)) > c.null_count:
-                literal_nan.append(j)
-            del a, vn
-        missing = zero_or_nan | tbad
-        partial = anynan & ~missing
-        keep = ~missing
-        k = int(keep.sum())
-        counts.rows_read += n
-        counts.dropouts += n - k
-        counts.partial += int(partial.sum())
-        counts.rows_kept += k
-        every = k == n
-        keep_arrow = None if every else pa.array(keep)
-
-        def pick(c):
-            if every:
-                return c
-            return c[keep] if isinstance(c, np.ndarray) else c.filter(keep_arrow)
-
-        # time and timestamp checks (shared by every sensor that keeps all rows)
-        if every and ts_all is not None:
-            t_arrow, dup, nonmono = ts_all
-        else:
-            tk = pick(ts)
-            dt = np.diff(tk) if k > 1 else np.empty(0)
-            dup = np.flatnonzero(dt == 0) + 1
-            nonmono = np.flatnonzero(dt < 0) + 1
-            t_arrow = pa.array(tk)
-            if every:
-                ts_all = (t_arrow, dup, nonmono)
-        fk = np.zeros(k, np.uint16)
-        fk[pick(partial)] |= np.uint16(Flag.DROPOUT)
-        fk[dup] |= np.uint16(Flag.DUPLICATE_TIME)
-        fk[nonmono] |= np.uint16(Flag.NONMONOTONIC_TIME)
-        counts.duplicate_timestamps += len(dup)
-        counts.nonmonotonic_timestamps += len(nonmono)
-        oor = pick(beyond)
-        world = [None, None, None]
-        if pcols is not None:
-            for j, (i, sign) in enumerate(pmap):
-                world[i] = _scaled(pick(pcols[j]), pf * sign, j in literal_nan)
-        qout = [None] * 4
-        if qcols is not None:
-            qk = np.column_stack([_to_numpy(pick(c)) for c in qcols])
-            qn = np.linalg.norm(qk, axis=1)
-            oor |= np.isfinite(qn) & (np.abs(qn - 1.0) > 0.1)
-            if not q_identity:
-                qk = remap_quaternions(qk, axes)
-            qout = [pa.array(np.ascontiguousarray(qk[:, i]), from_pandas=True)
-                    for i in range(4)]
-            del qk, qn
-        fk[oor] |= np.uint16(Flag.OUT_OF_RANGE)
-        counts.out_of_range += int(oor.sum())
-        null_col = nulls.slice(0, k)
-        out["trial"].append(pa.DictionaryArray.from_arrays(pa.array(zeros_i32[:k]), trial_dict))
-        out["sensor"].append(pa.DictionaryArray.from_arrays(
-            pa.array(np.full(k, code, np.int32)), sensor_dict))
-        out["t_s"].append(t_arrow)
-        for c, v in zip(POSITION_COLUMNS + QUAT_COLUMNS, world + qout):
-            out[c].append(null_col if v is None else v)
-        out["flags"].append(pa.array(fk))
-        del pcols, qcols, cols, keep, partial, missing, beyond, oor, world, qout
-    if not out["flags"]:
+        jobs.append((code, pcols, qcols))
+    del pcols, qcols
+    if not jobs:
         raise ReaderError("no position or orientation data found", path=path)
+    # sensors are independent: on large files two threads share them (numpy and pyarrow
+    # release the GIL); results are gathered in sensor order, so the output is the same
+    workers = min(2, os.cpu_count() or 1) if n * len(jobs) >= PARALLEL_ROWS else 1
+    out = {c: [] for c in SAMPLE_COLUMNS}
+    if workers > 1:
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            results = list(pool.map(lambda job: _sensor_chunks(job, ctx), jobs))
+    else:
+        results = [_sensor_chunks(job, ctx) for job in jobs]
+    del jobs
+    for chunks, c in results:
+        counts = counts.add(c)
+        for col, v in chunks.items():
+            out[col].append(v)
+    del results
 
     types = {"trial": pa.dictionary(pa.int32(), pa.string()),
              "sensor": pa.dictionary(pa.int32(), pa.string()), "flags": pa.uint16()}
@@ -359,6 +309,93 @@ def build_samples(
     }
     meta.update(extra_meta or {})
     return Recording(table=table, meta=meta, counts=counts)
+
+
+#: sample rows (frames x sensors) from which build_samples shares the sensors among threads
+PARALLEL_ROWS = 1_000_000
+
+
+def _sensor_chunks(job, ctx) -> tuple[dict, "Counts"]:
+    """One sensor's output columns (Arrow) and counts; see :func:`build_samples`."""
+    import pyarrow as pa
+
+    code, pcols, qcols = job
+    n, pf = ctx["n"], ctx["pf"]
+    counts = Counts()
+    cols = (pcols or []) + (qcols or [])
+    anynan = np.zeros(n, bool)
+    zero_or_nan = np.ones(n, bool)   # every value missing or exactly 0 (covers all-missing)
+    beyond = np.zeros(n, bool)       # a position farther than max_abs_position_m
+    literal_nan = []                 # Arrow columns holding NaN values (not nulls)
+    for j, c in enumerate(cols):
+        a = _to_numpy(c)
+        vn = np.isnan(a)
+        anynan |= vn
+        vn |= a == 0
+        zero_or_nan &= vn
+        if j < len(pcols or ()):
+            beyond |= np.abs(a) * abs(pf) > ctx["max_abs"]
+        if not isinstance(c, np.ndarray) and np.count_nonzero(np.isnan(a)) > c.null_count:
+            literal_nan.append(j)
+        del a, vn
+    missing = zero_or_nan | ctx["tbad"]
+    partial = anynan & ~missing
+    keep = ~missing
+    del anynan, zero_or_nan, missing
+    k = int(keep.sum())
+    counts.rows_read = n
+    counts.dropouts = n - k
+    counts.partial = int(partial.sum())
+    counts.rows_kept = k
+    every = k == n
+    keep_arrow = None if every else pa.array(keep)
+
+    def pick(c):
+        if every:
+            return c
+        return c[keep] if isinstance(c, np.ndarray) else c.filter(keep_arrow)
+
+    if every:
+        t_arrow, dup, nonmono = ctx["ts_all"]
+    else:
+        tk = ctx["ts"][keep]
+        dt = np.diff(tk) if k > 1 else np.empty(0)
+        dup = np.flatnonzero(dt == 0) + 1
+        nonmono = np.flatnonzero(dt < 0) + 1
+        t_arrow = pa.array(tk)
+    fk = np.zeros(k, np.uint16)
+    fk[pick(partial)] |= np.uint16(Flag.DROPOUT)
+    fk[dup] |= np.uint16(Flag.DUPLICATE_TIME)
+    fk[nonmono] |= np.uint16(Flag.NONMONOTONIC_TIME)
+    counts.duplicate_timestamps = len(dup)
+    counts.nonmonotonic_timestamps = len(nonmono)
+    oor = pick(beyond)
+    world = [None, None, None]
+    if pcols is not None:
+        for j, (i, sign) in enumerate(ctx["pmap"]):
+            world[i] = _scaled(pick(pcols[j]), pf * sign, j in literal_nan)
+    qout = [None] * 4
+    if qcols is not None:
+        qk = np.column_stack([_to_numpy(pick(c)) for c in qcols])
+        qn = np.linalg.norm(qk, axis=1)
+        oor |= np.isfinite(qn) & (np.abs(qn - 1.0) > 0.1)
+        if not ctx["q_identity"]:
+            qk = remap_quaternions(qk, ctx["axes"])
+        qout = [pa.array(np.ascontiguousarray(qk[:, i]), from_pandas=True) for i in range(4)]
+        del qk, qn
+    fk[oor] |= np.uint16(Flag.OUT_OF_RANGE)
+    counts.out_of_range = int(oor.sum())
+    null_col = ctx["nulls"].slice(0, k)
+    chunks = {
+        "trial": pa.DictionaryArray.from_arrays(pa.array(ctx["zeros"][:k]), ctx["trial_dict"]),
+        "sensor": pa.DictionaryArray.from_arrays(pa.array(np.full(k, code, np.int32)),
+                                                 ctx["sensor_dict"]),
+        "t_s": t_arrow,
+        "flags": pa.array(fk),
+    }
+    for c, v in zip(POSITION_COLUMNS + QUAT_COLUMNS, world + qout):
+        chunks[c] = null_col if v is None else v
+    return chunks, counts
 
 
 def _as_columns(v, width: int, n: int, name, what: str, path, expected: str):

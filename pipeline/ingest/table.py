@@ -166,10 +166,11 @@ def read_table(path, columns: dict | None = None, sensors_columns: dict | None =
         get = lambda k: cols[_resolve(m[k], names, k, path)]
         d = {"position": None, "quaternion": None}
         if "x" in m:
-            d["position"] = np.column_stack([get(k) for k in ("x", "y", "z") if k in m])
-            dims.add(d["position"].shape[1])
+            # lists of columns: build_samples takes them without stacking (no copy)
+            d["position"] = [get(k) for k in ("x", "y", "z") if k in m]
+            dims.add(len(d["position"]))
         if "qw" in m:
-            d["quaternion"] = np.column_stack([get(k) for k in ("qw", "qx", "qy", "qz")])
+            d["quaternion"] = [get(k) for k in ("qw", "qx", "qy", "qz")]
         elif "yaw" in m:
             ang = np.column_stack([get(k) for k in ("yaw", "pitch", "roll")]) * af
             d["quaternion"] = _euler(euler_order, ang, path)
