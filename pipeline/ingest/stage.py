@@ -39,8 +39,9 @@ def _samples_table(tables: list[pa.Table | pd.DataFrame]) -> pa.Table:
                     pa.dictionary(pa.int32(), f.type.value_type)))
         out.append(t.replace_schema_metadata(None))
     tables = out
-    table = pa.concat_tables(tables, promote_options="default").unify_dictionaries()
-    return table.combine_chunks()
+    # chunks stay as they are (no contiguous copy of the whole study); every chunk of an id
+    # column shares the one unified dictionary
+    return pa.concat_tables(tables, promote_options="default").unify_dictionaries()
 
 
 def _with_trial(table: pa.Table, trial: str) -> pa.Table:
