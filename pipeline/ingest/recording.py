@@ -267,16 +267,21 @@ def build_samples(
     del pcols, qcols
     if not jobs:
         raise ReaderError("no position or orientation data found", path=path)
-    # sensors are independent: on large files two threads share them (numpy and pyarrow
-    # release the GIL); results are gathered in sensor order, so the output is the same
-    workers = min(2, os.cpu_count() or 1) if n * len(jobs) >= PARALLEL_ROWS else 1
+    # sensors are independent: on large inputs two threads share them (numpy and pyarrow
+    # release the GIL); results are gathered in sensor order, so the output is the same.
+    # There, each sensor's temporaries are also handed back to the system when it is done,
+    # or the heap keeps them all and the peak grows by about the input's size again.
+    large = n * len(jobs) >= PARALLEL_ROWS
+    workers = min(2, os.cpu_count() or 1) if large else 1
+    build = (lambda job: _sensor_chunks(job, ctx, release=True)) if large else (
+        lambda job: _sensor_chunks(job, ctx))
     out = {c: [] for c in SAMPLE_COLUMNS}
     if workers > 1:
         from concurrent.futures import ThreadPoolExecutor
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            results = list(pool.map(lambda job: _sensor_chunks(job, ctx), jobs))
+            results = list(pool.map(build, jobs))
     else:
-        results = [_sensor_chunks(job, ctx) for job in jobs]
+        results = [build(job) for job in jobs]
     del jobs
     for chunks, c in results:
         counts = counts.add(c)
@@ -312,11 +317,15 @@ def build_samples(
 
 
 #: sample rows (frames x sensors) from which build_samples shares the sensors among threads
+#: and releases each sensor's temporaries
 PARALLEL_ROWS = 1_000_000
 
 
-def _sensor_chunks(job, ctx) -> tuple[dict, "Counts"]:
-    """One sensor's output columns (Arrow) and counts; see :func:`build_samples`."""
+def _sensor_chunks(job, ctx, release: bool = False) -> tuple[dict, "Counts"]:
+    """One sensor's output columns (Arrow) and counts; see :func:`build_samples`.
+
+    ``release``: hand the freed temporaries back to the system before returning.
+    """
     import pyarrow as pa
 
     code, pcols, qcols = job
@@ -395,6 +404,9 @@ def _sensor_chunks(job, ctx) -> tuple[dict, "Counts"]:
     }
     for c, v in zip(POSITION_COLUMNS + QUAT_COLUMNS, world + qout):
         chunks[c] = null_col if v is None else v
+    if release:
+        del cols, pcols, qcols, keep, partial, beyond, oor, fk, world, qout
+        release_freed_memory()
     return chunks, counts
 
 
