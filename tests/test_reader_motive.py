@@ -151,6 +151,35 @@ def test_euler_rotation_types(tmp_path, order, conv):
     assert np.all((got.inv() * want).magnitude() < 1e-9)
 
 
+def test_default_euler_is_motives_relative_xyz(tmp_path):
+    """Motive >= 1.6 reports "relative" XYZ angles: about X, then the new Y, then the new Z
+    (NaturalPoint knowledge base, "Changes in Motive's Reported Euler Angles"), i.e. the
+    matrix product Rx(a) Ry(b) Rz(c); built here by hand from elementary rotations."""
+    def rx(a):
+        c, s = np.cos(a), np.sin(a)
+        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+    def ry(a):
+        c, s = np.cos(a), np.sin(a)
+        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+    def rz(a):
+        c, s = np.cos(a), np.sin(a)
+        return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+    ang = np.array([[30.0, -20.0, 50.0], [-70.0, 10.0, 5.0]])
+    fields = [("Rotation", c) for c in "XYZ"] + [("Position", c) for c in "XYZ"]
+    p = tmp_path / "e.csv"
+    p.write_text(motive_text([("Rigid Body", "rb", fields, np.column_stack([ang, np.ones((2, 3))]))],
+                             range(2), np.arange(2) / 100.0, rotation_type="XYZ", units="Meters"))
+    rec = bs.read(p, format="motive", axes="RAS")
+    q = rec.samples[["qw", "qx", "qy", "qz"]].to_numpy()
+    for k, (a, b, c) in enumerate(np.radians(ang)):
+        want = rx(a) @ ry(b) @ rz(c)
+        for v in np.eye(3):
+            np.testing.assert_allclose(bs.quat_rotate(q[k], v), want @ v, atol=1e-12)
+
+
 def test_length_units_and_position_unit_option(tmp_path):
     rot, rb, mk = _sample()
     for units, factor in (("Centimeters", 0.01), ("Meters", 1.0), (None, 1.0)):

@@ -80,9 +80,12 @@ def read_motive(path, **options) -> Recording:
     euler_convention : {"intrinsic", "extrinsic"}
         How Euler angles (``Rotation Type`` ``XYZ`` etc.) compose; default ``"intrinsic"``
         (rotating axes, the order of ``Rotation Type`` applied first to last, SciPy's
-        upper-case sequence). Motive's documentation names the order but not whether the
-        axes are fixed or rotating: check against a known pose (or export quaternions) and
-        set ``"extrinsic"`` if needed. Angles are in degrees, one column per axis (X, Y, Z).
+        upper-case sequence). This is Motive's convention since version 1.6: "relative"
+        angles, XYZ meaning a rotation about X, then about the new Y, then the new Z
+        (NaturalPoint knowledge base, "Changes in Motive's Reported Euler Angles"). Exports
+        of Motive before 1.6 were always global (fixed-axis) YZX, which is
+        ``euler_convention="extrinsic"`` with ``Rotation Type`` YZX. Angles are in degrees,
+        one column per axis (X, Y, Z).
     plate_origin_height_m : float
         Device export: height ``h`` of the plate's top surface above its measurement origin
         (AMTI's z-offset magnitude); default 0 (what Motive's own Cx, Cy columns assume).
