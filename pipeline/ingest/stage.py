@@ -18,7 +18,7 @@ import pyarrow as pa
 
 from .. import paths
 from ..store import provenance, sha256_file, write_parquet
-from ..study import ID_FIELDS, Study, load_study, match_files
+from ..study import Study, load_study, match_files
 from . import read
 from .recording import release_freed_memory
 
