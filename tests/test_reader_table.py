@@ -279,3 +279,23 @@ def test_ragged_row_names_the_line(tmp_path):
         bs.read(p2, format="table", delimiter="whitespace", columns={"t": "t", "x": "x",
                                                                      "y": "y"})
     assert e.value.line == 3
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 30), short=st.integers(0, 29), nan_last=st.booleans())
+def test_whitespace_short_row_found_wherever_it_is(tmp_path_factory, n, short, nan_last):
+    """A row missing its last (unused) field is named by line; a NaN written in the last
+    field is a value, not a short row (lines built here, line numbers counted by hand)."""
+    short = short % n
+    rows = [f"{i} {(i + 1) * 0.5} {i * 0.25} {'nan' if nan_last and i == 0 else 7}"
+            for i in range(n)]
+    p = tmp_path_factory.mktemp("ws") / "t.txt"
+    p.write_text("t x y label\n" + "\n".join(rows) + "\n")
+    cols = {"t": "t", "x": "x", "y": "y"}
+    rec = bs.read(p, format="table", delimiter="whitespace", columns=cols, axes="RA")
+    np.testing.assert_allclose(rec.samples["x_m"].to_numpy(), (np.arange(n) + 1) * 0.5)
+    rows[short] = rows[short].rsplit(" ", 1)[0]
+    p.write_text("t x y label\n" + "\n".join(rows) + "\n")
+    with pytest.raises(ReaderError, match="expected 4 fields, got 3") as e:
+        bs.read(p, format="table", delimiter="whitespace", columns=cols, axes="RA")
+    assert e.value.line == short + 2               # header is line 1

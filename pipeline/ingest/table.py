@@ -381,11 +381,18 @@ def _parse(data: bytes, sep, names, usecols, header, skip_rows, comment, path,
     idx = [names.index(c) for c in usecols]
     skip = _physical_skip(data, skip_rows + (1 if header else 0), comment)
     if sep == "whitespace":
+        # pandas pads a short row with NaN without a word; a whitespace table has no empty
+        # fields, so a row is short only if its last field is missing. The last column is
+        # read too (as text), and only when it has a missing value (a short row, or a NaN
+        # written in the file) is every line's width counted; always on the text path
+        # (taken after any failure of the fast one, a short first row included).
+        last = len(names) - 1
+        cols = sorted(set(idx) | ({last} if not as_str else set()))
+        dtype = str if as_str else {i: ("float64" if i in idx else str) for i in cols}
         try:
             df = pd.read_csv(io.BytesIO(data), sep=r"\s+", engine="c", header=None,
-                             skiprows=skip, usecols=idx, comment=comment,
-                             dtype=str if as_str else {i: "float64" for i in idx},
-                             keep_default_na=not as_str, na_filter=not as_str,
+                             skiprows=skip, usecols=cols, comment=comment,
+                             dtype=dtype, keep_default_na=not as_str, na_filter=not as_str,
                              on_bad_lines="error", encoding="latin-1")
         except (pd.errors.ParserError, UnicodeDecodeError) as e:
             ln, got = _bad_width(data, sep, len(names), skip, comment)
@@ -397,11 +404,12 @@ def _parse(data: bytes, sep, names, usecols, header, skip_rows, comment, path,
                 raise ReaderError(f"cannot parse as a whitespace table: {_short(e)}",
                                   path=path) from None
             return None
-        if not as_str:
+        if as_str or df[last].isna().any():
             ln, got = _whitespace_width_check(data, len(names), skip, comment)
             if ln is not None:
                 raise ReaderError(f"expected {len(names)} fields, got {got}", path=path,
                                   line=ln)
+        df = df[idx]
         df.columns = [names[i] for i in df.columns]
         return df
     import pyarrow as pa
