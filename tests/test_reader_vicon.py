@@ -176,3 +176,86 @@ def test_random_trajectories_round_trip(tmp_path_factory, vals, rate):
                                    atol=1e-12)
     assert rec.counts.dropouts == total_drop
     assert rec.meta["nominal_rate_hz"] == rate
+
+
+def _tracker_text(rot_deg, pos_mm, sep=",", unit="deg", name="Global Angle HMD:HMD"):
+    """A Vicon Tracker style export: one object, RX RY RZ TX TY TZ (trailing separator)."""
+    lines = ["Objects", "100", sep.join(["", "", name, "", "", "", "", ""]) + sep,
+             sep.join(["Frame", "Sub Frame", "RX", "RY", "RZ", "TX", "TY", "TZ"]) + sep,
+             sep.join(["", "", unit, unit, unit, "mm", "mm", "mm"]) + sep]
+    for k, (r, p) in enumerate(zip(rot_deg, pos_mm)):
+        cells = [str(k + 1), "0"] + ["" if np.isnan(v) else repr(float(v)) for v in (*r, *p)]
+        lines.append(sep.join(cells) + sep)
+    return "\n".join(lines) + "\n"
+
+
+def _pose_sample(n=6, seed=5):
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(seed)
+    rv = Rotation.random(n, random_state=seed).as_rotvec(degrees=True)
+    return rv, rng.normal(scale=300.0, size=(n, 3))
+
+
+@pytest.mark.parametrize("sep", [",", ";", "\t"])
+def test_tracker_objects_helical_rotation_any_delimiter(tmp_path, sep):
+    """Helical RX, RY, RZ (rotation vector, degrees) become the quaternion scipy gives for
+    the same rotation vector; TX, TY, TZ the position in m; the separator is found."""
+    from scipy.spatial.transform import Rotation
+    rv, pos = _pose_sample()
+    p = _write(tmp_path, _tracker_text(rv, pos, sep=sep), "t.csv")
+    rec = bs.read(p, format="vicon", section="Objects", rotation="helical")
+    assert rec.meta["delimiter"] == sep and rec.meta["sensors"] == ["HMD"]
+    s = rec.samples
+    np.testing.assert_allclose(s[["x_m", "y_m", "z_m"]].to_numpy(), pos / 1000, rtol=1e-15)
+    got = bs.quat_to_rotation(s[["qw", "qx", "qy", "qz"]].to_numpy())
+    want = Rotation.from_rotvec(rv, degrees=True)
+    assert np.all((got.inv() * want).magnitude() < 1e-12)
+    # without the option the angles are skipped and named as such, never read silently
+    rec = bs.read(p, format="vicon", section="Objects")
+    assert s["qw"].notna().all() and rec.samples["qw"].isna().all()
+    assert any("give rotation" in k for k in rec.meta["skipped"])
+
+
+@pytest.mark.parametrize("conv", ["intrinsic", "extrinsic"])
+def test_tracker_euler_rotation_in_radians(tmp_path, conv):
+    """Euler XYZ angles in rad (units line) against scipy's from_euler with the same
+    convention (upper case = intrinsic); a gap in the angles leaves that row's quaternion
+    missing (flagged partial)."""
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(8)
+    ang = rng.uniform(-1.2, 1.2, size=(5, 3))
+    pos = rng.normal(scale=200.0, size=(5, 3))
+    ang[2, 1] = np.nan
+    p = _write(tmp_path, _tracker_text(ang, pos, unit="rad"), "e.csv")
+    rec = bs.read(p, format="vicon", section="Objects", rotation="XYZ", euler_convention=conv)
+    q = rec.samples[["qw", "qx", "qy", "qz"]].to_numpy()
+    assert np.isnan(q[2]).all() and rec.counts.partial == 1
+    ok = [0, 1, 3, 4]
+    want = Rotation.from_euler("XYZ" if conv == "intrinsic" else "xyz", ang[ok])
+    assert np.all((bs.quat_to_rotation(q[ok]).inv() * want).magnitude() < 1e-12)
+
+
+def test_tracker_rotation_options_are_checked(tmp_path):
+    rv, pos = _pose_sample()
+    p = _write(tmp_path, _tracker_text(rv, pos, unit=""), "u.csv")
+    with pytest.raises(InputError, match="angle_unit"):
+        bs.read(p, format="vicon", section="Objects", rotation="helical")
+    rec = bs.read(p, format="vicon", section="Objects", rotation="helical", angle_unit="deg")
+    assert rec.meta["angle_unit"] == "deg"
+    with pytest.raises(InputError, match="euler_convention"):
+        bs.read(p, format="vicon", section="Objects", rotation="ZYX", angle_unit="deg")
+    with pytest.raises(InputError, match="rotation"):
+        bs.read(p, format="vicon", section="Objects", rotation="quaternion")
+    with pytest.raises(InputError, match="needs the rotation"):
+        bs.read(p, format="vicon", section="Objects", angle_unit="deg")
+    p2 = _write(tmp_path, _tracker_text(rv, pos, unit="deg"), "d.csv")
+    with pytest.raises(InputError, match="angle_unit"):
+        bs.read(p2, format="vicon", section="Objects", rotation="helical", angle_unit="rad")
+
+
+def test_semicolon_export_with_decimal_comma_names_the_cell(tmp_path):
+    """A semicolon export whose numbers use a decimal comma is refused with the cell named."""
+    text = GOOD.replace(",", ";").replace("1;0;1;2;3", "1;0;1,5;2;3")
+    with pytest.raises(ReaderError, match="1,5") as e:
+        bs.read(_write(tmp_path, text), format="vicon")
+    assert e.value.line == 6

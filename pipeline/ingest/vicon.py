@@ -25,6 +25,20 @@ line gives the rate of its rows, so
 
 which for Trajectories (``n_sub = 1``) is ``(Frame - Frame_0) / rate``.
 
+Vicon Tracker exports the same layout for its objects: a group ``Global Angle <Object>``
+with components ``RX, RY, RZ, TX, TY, TZ``. The translation is read as the object's position.
+The rotation is read only when the ``rotation`` option says what the three angles are:
+``"helical"`` (a rotation vector: axis times angle, as Tracker and Nexus write by default) or
+an Euler order such as ``"XYZ"`` with ``euler_convention`` (``"intrinsic"``: rotating axes,
+first letter first; ``"extrinsic"``: fixed axes). Their unit comes from the units line
+(``deg`` or ``rad``; ``angle_unit`` when it is blank). Without ``rotation`` the angles are
+listed in ``meta["skipped"]``. The rotation is taken as sensor to lab. Only use it for a
+section of global poses: ``Joints`` angles are relative to the parent segment.
+
+Delimiter: comma, semicolon (exports on systems whose decimal comma makes the list separator
+a semicolon) or tab, found from the file's first lines (``delimiter`` to force one). Numbers
+must use a decimal point.
+
 Frames: Nexus's lab frame is set by the calibration wand; it is usually Z up (X along the
 walkway). The default ``axes="RAS"`` keeps the lab axes as they are (x, y horizontal, z up);
 give ``axes`` for another layout.
@@ -35,11 +49,16 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError, ReaderError
+from ..geometry.quaternion import quat_from_euler, rotation_to_quat
 from ._csvbody import split_csv
 from ._text import check_options, read_text
 from .recording import POSITION_UNITS, Recording, build_samples
 
-OPTIONS = {"sensors", "axes", "position_unit", "section"}
+OPTIONS = {"sensors", "axes", "position_unit", "section", "delimiter", "rotation",
+           "euler_convention", "angle_unit"}
+DELIMITERS = {",": ",", ";": ";", "\t": "\t", "tab": "\t", "comma": ",", "semicolon": ";"}
+ROTATIONS = {"helical"} | {"".join(p) for p in ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")}
+ANGLE_UNITS = {"deg": True, "rad": False}
 DEFAULT_AXES = "RAS"
 LENGTH_UNITS = {"mm": "mm", "cm": "cm", "m": "m", "millimeters": "mm", "meters": "m"}
 #: units of quantities that are not positions (skipped, listed in meta["skipped"])
@@ -49,14 +68,14 @@ OTHER_UNITS = {"deg", "rad", "n", "nm", "n.m", "nmm", "n.mm", "w", "v", "mv", "w
 POSITION_COMPONENTS = (("X", "Y", "Z"), ("TX", "TY", "TZ"), ("Cx", "Cy", "Cz"))
 
 
-def _sections(lines: list[str]):
+def _sections(lines: list[str], delim: str = ","):
     """Yield (start_index, [line indices]) for each blank-line separated block."""
     block = []
     for i, ln in enumerate(lines):
         if len(block) == 4 and ln.strip():
             block.append(i)          # the units line, even when its cells are all blank
             continue
-        if ln.strip().strip(",") == "":
+        if ln.strip().strip(delim) == "":
             if block:
                 yield block
             block = []
@@ -64,6 +83,20 @@ def _sections(lines: list[str]):
             block.append(i)
     if block:
         yield block
+
+
+def _delimiter(lines: list[str], options: dict, path) -> str:
+    """The field separator: the ``delimiter`` option, else the one the first lines use most."""
+    given = options.get("delimiter", "auto")
+    if given != "auto":
+        if given not in DELIMITERS:
+            raise InputError(f"unknown delimiter {given!r}; expected auto, ',', ';' or tab",
+                             path=path, key="delimiter")
+        return DELIMITERS[given]
+    head = "\n".join(ln for ln in lines[:12] if ln.strip())
+    counts = {d: head.count(d) for d in (",", ";", "\t")}
+    best = max(counts, key=lambda d: counts[d])
+    return best if counts[best] else ","
 
 
 def read_vicon(path, **options) -> Recording:
@@ -83,6 +116,15 @@ def read_vicon(path, **options) -> Recording:
         Source axis letters, default ``"RAS"`` (lab axes kept; Nexus is usually Z up).
     position_unit : str, optional
         Unit when the units line is blank; if the units line names a unit this must agree.
+    delimiter : {"auto", ",", ";", "tab"}
+        Field separator; default found from the first lines.
+    rotation : {"helical", "XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"}, optional
+        What the ``RX, RY, RZ`` columns of a pose group are (see the module docstring);
+        without it they are skipped.
+    euler_convention : {"intrinsic", "extrinsic"}
+        Needed with an Euler ``rotation``; no default (exports do not say which).
+    angle_unit : {"deg", "rad"}
+        Unit of the angles when the units line is blank; if it names one this must agree.
 
     Returns
     -------
@@ -97,13 +139,16 @@ def read_vicon(path, **options) -> Recording:
     if given_unit is not None and given_unit not in POSITION_UNITS:
         raise InputError(f"unknown unit {given_unit!r}; expected one of "
                          f"{', '.join(POSITION_UNITS)}", path=path, key="position_unit")
+    rot = _rotation_option(options, path)
     text = read_text(path)
     lines = text.splitlines()
-    blocks = list(_sections(lines))
+    delim = _delimiter(lines, options, path)
+    split = lambda i: split_csv(lines[i], path, i + 1, delimiter=delim)  # noqa: E731
+    blocks = list(_sections(lines, delim))
     found = []
     sec = None
     for b in blocks:
-        name = (split_csv(lines[b[0]], path, b[0] + 1) or [""])[0].strip()
+        name = (split(b[0]) or [""])[0].strip()
         found.append(name)
         if name.lower() == want.lower():
             sec = b
@@ -116,7 +161,7 @@ def read_vicon(path, **options) -> Recording:
     if len(sec) < 5:
         raise ReaderError(f"section {want!r} is truncated: expected name, rate, names, "
                           f"components and units lines", path=path, line=sec[-1] + 1)
-    rows = {k: split_csv(lines[sec[k]], path, sec[k] + 1) for k in range(5)}
+    rows = {k: split(sec[k]) for k in range(5)}
     ln = lambda k: sec[k] + 1  # 1-based line number
     rate_cell = rows[1][0].strip() if rows[1] else ""
     try:
@@ -155,6 +200,9 @@ def read_vicon(path, **options) -> Recording:
         subject, _, marker = full.rpartition(":")
         if comp[-3:] in POSITION_COMPONENTS:
             pcols = cols[-3:]
+            rcols = None
+            if rot is not None and comp[:3] == ("RX", "RY", "RZ") and len(comp) == 6:
+                rcols = cols[:3]
             punit = {units[j].lower() for j in pcols}
             odd = punit - set(LENGTH_UNITS) - OTHER_UNITS - {""}
             if odd:
@@ -162,11 +210,12 @@ def read_vicon(path, **options) -> Recording:
                                   f"length (mm, cm, m) or a known quantity unit", path=path,
                                   line=ln(4))
             if punit <= set(LENGTH_UNITS) | {""}:
-                sensors_src.append((marker, full, pcols, punit))
+                sensors_src.append((marker, full, pcols, rcols))
                 subjects[marker] = subject
                 unit_seen |= punit - {""}
-                if len(comp) > 3:
-                    skipped.append(f"{full} ({','.join(comp[:-3])}: not positions)")
+                if len(comp) > 3 and rcols is None:
+                    skipped.append(f"{full} ({','.join(comp[:-3])}: not positions"
+                                   f"{'; give rotation to read RX, RY, RZ' if comp[:3] == ('RX', 'RY', 'RZ') else ''})")
                 continue
         skipped.append(f"{full} ({','.join(comp)}; {','.join(sorted(unit)) or 'no unit'})")
     bad_units = unit_seen - set(LENGTH_UNITS)
@@ -192,6 +241,8 @@ def read_vicon(path, **options) -> Recording:
     for m, *_ in sensors_src:
         counts[m] = counts.get(m, 0) + 1
     named = [(m if counts[m] == 1 else full, full, cols) for m, full, cols, _ in sensors_src]
+    rot_cols = {full: rc for _, full, _, rc in sensors_src if rc is not None}
+    angle_deg = _angle_unit(rot_cols, units, options, path, ln(4)) if rot_cols else None
 
     sel = options.get("sensors")
     if sel is not None:
@@ -217,11 +268,129 @@ def read_vicon(path, **options) -> Recording:
     if not data_idx:
         raise ReaderError(f"section {want!r} has no data rows (truncated file?)", path=path,
                           line=ln(4) + 1)
-    need = sorted({j for _, _, cols in chosen for j in cols} | {0, 1})
+    need = sorted({j for _, full, cols in chosen for j in cols + rot_cols.get(full, [])}
+                  | {0, 1})
+    block = _parse_block(lines, data_idx, width, need, delim, names, comps, path)
+    frame, sub = block[:, 0], block[:, 1]
+    if np.isnan(frame).any() or np.isnan(sub).any():
+        r = int(np.flatnonzero(np.isnan(frame) | np.isnan(sub))[0])
+        raise ReaderError("expected Frame and Sub Frame numbers", path=path,
+                          line=data_idx[r] + 1)
+    n_sub = int(sub.max()) + 1
+    t = ((frame - frame[0]) * n_sub + sub) / rate
+    sensors = {}
+    for role, full, cols in chosen:
+        d = {"position": block[:, cols]}
+        if full in rot_cols:
+            d["quaternion"] = _quaternions(block[:, rot_cols[full]], rot, angle_deg,
+                                           options.get("euler_convention"))
+        sensors[role] = d
+    extra = {"section": want, "subjects": {nm: subjects.get(full.rpartition(":")[2], "")
+                                           for nm, full, _ in named},
+             "skipped": skipped, "sub_frames": n_sub, "first_frame": float(frame[0]),
+             "sections": found, "delimiter": delim, "rotation": rot,
+             "angle_unit": None if angle_deg is None else ("deg" if angle_deg else "rad")}
+    return build_samples(path, t, sensors, reader="vicon", options=options, position_unit=unit,
+                         axes=axes, nominal_rate_hz=rate, extra_meta=extra)
+
+
+def _rotation_option(options: dict, path):
+    rot = options.get("rotation")
+    conv = options.get("euler_convention")
+    if rot is None:
+        for k in ("euler_convention", "angle_unit"):
+            if k in options:
+                raise InputError(f"option {k!r} needs the rotation option", path=path, key=k)
+        return None
+    if str(rot) not in ROTATIONS and str(rot).upper() not in ROTATIONS:
+        raise InputError(f"unknown rotation {rot!r}; expected helical or an Euler order such "
+                         f"as XYZ", path=path, key="rotation")
+    rot = "helical" if str(rot).lower() == "helical" else str(rot).upper()
+    if rot != "helical" and conv not in ("intrinsic", "extrinsic"):
+        raise InputError(f"an Euler rotation needs euler_convention 'intrinsic' (rotating "
+                         f"axes) or 'extrinsic' (fixed axes), got {conv!r}", path=path,
+                         key="euler_convention")
+    if rot == "helical" and conv is not None:
+        raise InputError("euler_convention does not apply to a helical rotation", path=path,
+                         key="euler_convention")
+    return rot
+
+
+def _angle_unit(rot_cols: dict, units: list[str], options: dict, path, line: int) -> bool:
+    """True for degrees, False for radians, from the units line or ``angle_unit``."""
+    said = {units[j].lower() for rc in rot_cols.values() for j in rc} - {""}
+    given = options.get("angle_unit")
+    if given is not None and given not in ANGLE_UNITS:
+        raise InputError(f"unknown angle unit {given!r}; expected deg or rad", path=path,
+                         key="angle_unit")
+    if said:
+        if len(said) > 1 or not said <= set(ANGLE_UNITS):
+            raise ReaderError(f"expected the rotation columns in deg or rad, got "
+                              f"{', '.join(sorted(said))}", path=path, line=line)
+        unit = said.pop()
+        if given is not None and given != unit:
+            raise InputError(f"the units line says {unit!r} but angle_unit is {given!r}",
+                             path=path, line=line, key="angle_unit")
+        return ANGLE_UNITS[unit]
+    if given is None:
+        raise InputError("the units line gives no unit for RX, RY, RZ: give angle_unit "
+                         "(deg or rad)", path=path, line=line, key="angle_unit")
+    return ANGLE_UNITS[given]
+
+
+def _quaternions(r: np.ndarray, rot: str, degrees: bool, convention) -> np.ndarray:
+    """Quaternions (w, x, y, z) from RX, RY, RZ columns; rows with a gap stay NaN."""
+    from scipy.spatial.transform import Rotation
+
+    out = np.full((len(r), 4), np.nan)
+    ok = np.isfinite(r).all(axis=1)
+    if ok.any():
+        if rot == "helical":
+            v = np.radians(r[ok]) if degrees else r[ok]
+            out[ok] = rotation_to_quat(Rotation.from_rotvec(v))
+        else:
+            idx = ["XYZ".index(c) for c in rot]
+            seq = rot if convention == "intrinsic" else rot.lower()
+            out[ok] = quat_from_euler(seq, r[ok][:, idx], degrees=degrees)
+    return out
+
+
+def _parse_block(lines, data_idx, width, need, delim, names, comps, path) -> np.ndarray:
+    """The section's data rows as an ``(n, width)`` float array (blank cells NaN).
+
+    The rows go through ``pyarrow.csv`` in one call; if it refuses them, they are read line
+    by line to name the first bad line and cell.
+    """
+    import io
+
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+
     n = len(data_idx)
     block = np.full((n, width), np.nan)
+    body = "\n".join(lines[i] for i in data_idx).encode("utf-8")
+    # rows may carry trailing separators beyond the named columns
+    nf = max(width, len(split_csv(lines[data_idx[0]], path, data_idx[0] + 1, delimiter=delim)))
+    cols = [f"c{j}" for j in range(nf)]
+    try:
+        tab = pcsv.read_csv(
+            io.BytesIO(body),
+            read_options=pcsv.ReadOptions(column_names=cols),
+            parse_options=pcsv.ParseOptions(delimiter=delim, ignore_empty_lines=False,
+                                            invalid_row_handler=None),
+            convert_options=pcsv.ConvertOptions(
+                include_columns=[cols[j] for j in need],
+                column_types={cols[j]: pa.float64() for j in need}, null_values=[""],
+                strings_can_be_null=True))
+        if tab.num_rows != n:
+            raise ValueError("row count")
+        for j in need:
+            block[:, j] = tab.column(cols[j]).to_numpy()
+        return block
+    except (pa.ArrowInvalid, pa.ArrowTypeError, ValueError):
+        pass
     for r, i in enumerate(data_idx):
-        cells = split_csv(lines[i], path, i + 1)
+        cells = split_csv(lines[i], path, i + 1, delimiter=delim)
         if len(cells) < width:
             raise ReaderError(f"expected {width} fields, got {len(cells)} (truncated or "
                               f"malformed line)", path=path, line=i + 1)
@@ -234,20 +403,7 @@ def read_vicon(path, **options) -> Recording:
                     raise ReaderError(f"expected a number, got {s[:40]!r}", path=path,
                                       line=i + 1, key=f"{names[j] or comps[j]} {comps[j]}"
                                       ) from None
-    frame, sub = block[:, 0], block[:, 1]
-    if np.isnan(frame).any() or np.isnan(sub).any():
-        r = int(np.flatnonzero(np.isnan(frame) | np.isnan(sub))[0])
-        raise ReaderError("expected Frame and Sub Frame numbers", path=path,
-                          line=data_idx[r] + 1)
-    n_sub = int(sub.max()) + 1
-    t = ((frame - frame[0]) * n_sub + sub) / rate
-    sensors = {role: {"position": block[:, cols]} for role, full, cols in chosen}
-    extra = {"section": want, "subjects": {nm: subjects.get(full.rpartition(":")[2], "")
-                                           for nm, full, _ in named},
-             "skipped": skipped, "sub_frames": n_sub, "first_frame": float(frame[0]),
-             "sections": found}
-    return build_samples(path, t, sensors, reader="vicon", options=options, position_unit=unit,
-                         axes=axes, nominal_rate_hz=rate, extra_meta=extra)
+    return block
 
 
 __all__ = ["read_vicon"]
