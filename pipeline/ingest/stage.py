@@ -62,30 +62,18 @@ def ingest_study(study: Study | str, quiet: bool = False) -> dict:
     opts = st.reader_options()
     factors = list(st.factors)
     sample_frames, trial_rows, inputs, lines = [], [], [], []
-    for rf in files:
-        rec = read(rf.path, format=fmt, **opts)
-        sample_frames.append(_with_trial(rec.table, rf.trial))
-        sha = sha256_file(rf.path) if rf.path.is_file() else _sha_dir(rf.path)
-        row = {"study": st.name, "subject": rf.fields.get("subject", ""),
-               "session": rf.fields.get("session", ""), "trial": rf.trial}
-        for f in factors:
-            row[f] = rf.fields.get(f, _constant_level(st, f))
-        for f in ("repetition", "run"):
-            if f in rf.fields and f not in row:
-                row[f] = rf.fields[f]
-        row.update({"source": rf.rel, "sha256": sha, "reader": fmt,
-                    "nominal_rate_hz": _nan(rec.meta.get("nominal_rate_hz")),
-                    "effective_rate_hz": _nan(rec.meta.get("effective_rate_hz")),
-                    "frames": int(rec.meta.get("frames", 0))})
-        row.update(rec.counts.as_dict())
-        row["provides"] = ",".join(rec.meta.get("provides", []))
-        row["sensors"] = ",".join(map(str, rec.meta.get("sensors", [])))
-        trial_rows.append(row)
-        inputs.append({"path": rf.rel, "sha256": sha})
-        line = rec.summary().replace(str(rf.path), rf.rel)
-        lines.append(line)
-        if not quiet:
-            log.info(line)
+    # the raw files are hashed in a second thread while they are read (in file order); a
+    # file that cannot be read stops the stage without waiting for the hashes still queued
+    pool = ThreadPoolExecutor(max_workers=1)
+    try:
+        shas = [pool.submit(_sha, rf.path) for rf in files]
+        for rf, sha in zip(files, shas):
+            rec = read(rf.path, format=fmt, **opts)
+            sample_frames.append(_with_trial(rec.table, rf.trial))
+            _trial_row(st, rf, rec, sha.result(), fmt, factors, trial_rows, inputs, lines,
+                       quiet)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     out = paths.ingested_dir(st.name)
     prov = provenance(stage="ingest", study=st.name, reader=fmt, options=opts, inputs=inputs)
     write_parquet(_samples_table(sample_frames), out / "samples.parquet", prov)
@@ -96,6 +84,30 @@ def ingest_study(study: Study | str, quiet: bool = False) -> dict:
     write_parquet(trials, out / "trials.parquet", prov)
     return {"samples": out / "samples.parquet", "trials": out / "trials.parquet",
             "summary": lines, "files": len(files)}
+
+
+def _trial_row(st, rf, rec, sha, fmt, factors, trial_rows, inputs, lines, quiet) -> None:
+    """Append one raw file's row of trials.parquet, its input record and its summary line."""
+    row = {"study": st.name, "subject": rf.fields.get("subject", ""),
+           "session": rf.fields.get("session", ""), "trial": rf.trial}
+    for f in factors:
+        row[f] = rf.fields.get(f, _constant_level(st, f))
+    for f in ("repetition", "run"):
+        if f in rf.fields and f not in row:
+            row[f] = rf.fields[f]
+    row.update({"source": rf.rel, "sha256": sha, "reader": fmt,
+                "nominal_rate_hz": _nan(rec.meta.get("nominal_rate_hz")),
+                "effective_rate_hz": _nan(rec.meta.get("effective_rate_hz")),
+                "frames": int(rec.meta.get("frames", 0))})
+    row.update(rec.counts.as_dict())
+    row["provides"] = ",".join(rec.meta.get("provides", []))
+    row["sensors"] = ",".join(map(str, rec.meta.get("sensors", [])))
+    trial_rows.append(row)
+    inputs.append({"path": rf.rel, "sha256": sha})
+    line = rec.summary().replace(str(rf.path), rf.rel)
+    lines.append(line)
+    if not quiet:
+        log.info(line)
 
 
 def convert_file(src: str | os.PathLike, fmt: str | None, out: str | os.PathLike,
