@@ -254,3 +254,24 @@ def test_study_declares_another_studys_results(demo):
     assert [r.study for r in runs] == ["demo", "other"]
     man = json.loads((root / "data/other/manifests/analysis-demo_sway.json").read_text())
     assert man["inputs"]["data/demo/results/demo_sway.json"] != "absent"
+
+
+def test_ingest_and_convert_give_the_same_bytes_again(demo, monkeypatch):
+    """Re-ingesting a study, one or two threads building the samples, gives byte-identical
+    Parquet files; so does converting one raw file twice (compared here byte by byte)."""
+    import pipeline.ingest.recording as recording
+    from pipeline.ingest.stage import convert_file, ingest_study
+    root, _ = demo
+    first = ingest_study("demo", quiet=True)
+    b_samples, b_trials = first["samples"].read_bytes(), first["trials"].read_bytes()
+    monkeypatch.setattr(recording, "PARALLEL_ROWS", 0)      # threads and per-sensor release
+    again = ingest_study("demo", quiet=True)
+    assert again["samples"].read_bytes() == b_samples
+    assert again["trials"].read_bytes() == b_trials
+    raw = sorted((root / "studies/demo/raw").rglob("*.csv"))[0]
+    a, b = root / "a.parquet", root / "b.parquet"
+    convert_file(raw, "table", a, {"columns": {"t": "t", "x": "x", "y": "y"},
+                                   "axes": "RA"})
+    convert_file(raw, "table", b, {"columns": {"t": "t", "x": "x", "y": "y"},
+                                   "axes": "RA"})
+    assert a.read_bytes() == b.read_bytes() and len(a.read_bytes()) > 0
