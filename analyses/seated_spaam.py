@@ -91,6 +91,7 @@ def model_term_table(study) -> pd.DataFrame:
     present = {
         "eye rotation centre": t["rotation_centre_m"] > 0,
         "finite virtual image": t["virtual_image_m"] > 0,
+        "tilted panel behind the magnifier": t["panel_tilt_deg"] != 0,
         "see-through viewpoint offset": bool(np.any(t["viewpoint_offset_m"])),
     }
     names = [n for n in MODEL_TERMS if present[n]]
@@ -187,6 +188,8 @@ def run(study, params: dict, inputs) -> AnalysisResult:
         q = ses[ses.decomposition == "rq"]
         est["aiming_precision_px_mean"] = float(q.reprojection_rms_px.mean())
         est["depth_range_m_mean"] = float(q.depth_range_m.mean())
+        # the skew RQ estimates (the closed form assumes it is 0, thesis 4.2.3), RMS over sessions
+        est["skew_rms_px_rq"] = float(np.sqrt((q.skew_px**2).mean()))
         if "t_diff_m" in q and len(q) >= 3:
             rho, p = scipy.stats.spearmanr(q.depth_range_m, q.t_diff_m)
             est["spearman_rho_depth_range_t_diff"] = float(rho)
@@ -254,11 +257,16 @@ def run(study, params: dict, inputs) -> AnalysisResult:
             slug = {"eye rotation centre": "rotation_centre"}
             slug.update({"finite virtual image": "virtual_image"})
             slug.update({"see-through viewpoint offset": "viewpoint_offset"})
+            slug.update({"tilted panel behind the magnifier": "panel_tilt"})
             for r in terms.itertuples():
                 on = r.terms.split(" + ")
                 tag = "none" if r.Index == 0 else ("all" if len(on) > 1 else slug[on[0]])
                 est[f"model_terms_{tag}_t_diff_mean_mm_rq"] = float(r.t_diff_mean_mm_rq)
                 est[f"model_terms_{tag}_t_diff_z_mean_mm_rq"] = float(r.t_diff_z_mean_mm_rq)
+                est[f"model_terms_{tag}_decomposition_eyepoint_difference_mean_mm"] = float(
+                    r.decomposition_eyepoint_difference_mean_mm
+                )
+                est[f"model_terms_{tag}_skew_abs_mean_px_true"] = float(r.skew_abs_mean_px_true)
         write_table(study.name, "seated_spaam_decompositions", comp)
         write_table(study.name, "seated_spaam_sessions", ses)
         if "t_diff_m" in q:
@@ -280,6 +288,9 @@ def run(study, params: dict, inputs) -> AnalysisResult:
         rs = real_session_spread(inputs.record(real))
         tables.append(rs.assign(part="real_sessions"))
         write_table(study.name, "seated_spaam_real_sessions", rs)
+        est["real_skew_rms_px_rq"] = float(
+            np.sqrt((rs[rs.decomposition == "rq"].skew_px ** 2).mean())
+        )
         for dec in ("rq", "closed-form"):
             q = rs[rs.decomposition == dec]
             for a in "xyz":

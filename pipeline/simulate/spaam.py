@@ -63,6 +63,29 @@ not spoiled), but that point is not the eye the device reads:
     about ``f (c - l)_perp tan(cant) / D`` px of skew, which the closed-form decomposition
     assumes away (thesis 4.2.3). ``0`` (default): the virtual image at infinity, the rays
     independent of the eye's position (the ideal pinhole of the design).
+``[simulate.display] panel_tilt_deg``, ``magnifier_focal_m``
+    The virtual image is made by a thin magnifier lens of focal length ``F``
+    (``magnifier_focal_m``, default 0.04 m) from a microdisplay panel behind it, and the panel
+    is tilted by ``beta`` (``panel_tilt_deg``) about the optical module's vertical axis (the
+    module is the design's frustum: axis ``n``, the canted image plane's normal). The design
+    eyepoint ``l`` sits at the lens's front focal point, so every ray from ``l`` leaves the
+    lens parallel to the axis and meets the panel at the transverse position ``T(x)`` of the
+    design ray: from ``l`` the display is exactly the design's camera whatever ``beta`` is
+    (the maker's calibration). Lens-centred, a panel point ``Y`` at axial distance ``n . Y <
+    F`` has the virtual image ``V = F Y / (F - n . Y)`` (the lens formula ``1/u - 1/v = 1/F``
+    with the transverse magnification ``v/u``), a collineation of space: the virtual image of
+    the tilted panel is a plane tilted by ``atan(m tan(beta))`` (Scheimpflug, ``m = v/u``)
+    whose pixel grid is keystoned, no longer a grid of squares. Seen from a projection centre
+    ``c`` decentred from the lens axis by ``dz`` (head z, up) pixel ``x`` lies along ``F Y(x)
+    - (F - n . Y(x)) E``, ``E = c - (l + F n)``: still a pinhole centred on ``c`` (a
+    homography of the image, so the eyepoint and the residual do not change), but with skew
+    ``s ~ f tan(beta) dz / F`` (first order in ``tan(beta)`` and ``dz / F``; independent of
+    the eye relief and of the virtual image distance, ``virtual_image_m``, which sets the
+    panel's axial distance ``u0 = F v / (F + v)``, ``v = D cos(cant) - F``; ``u0 = F`` for the
+    image at infinity). ``0`` (default): the panel perpendicular to the axis, which is the
+    ``virtual_image_m`` term above exactly. The closed-form decomposition (thesis 4.2.3)
+    assumes the skew away, so its eyepoint moves by about ``(s / f)`` times the head origin's
+    distance from the principal axis (:mod:`pipeline.calibration.decompose`).
 ``[simulate.display] viewpoint_offset_m``
     The world seen through the see-through optics from a centre of perspective displaced
     from the display view's by this vector (head frame, m): the marker is aligned along
@@ -71,7 +94,7 @@ not spoiled), but that point is not the eye the device reads:
     the value it assumes and why.
 
 The true camera matrix of a session is then ``P = A^-1 [I | -(c + s)]`` (``A`` the 3 x 3 of
-``w`` above) and is recorded in the truth beside ``c`` and ``c + s``.
+``w`` above, or of the tilted panel's rays) and is recorded in the truth beside ``c`` and ``c + s``.
 """
 
 from __future__ import annotations
@@ -166,8 +189,12 @@ def _display(cfg: dict) -> Display:
 MODEL_TERMS = {
     "eye rotation centre": (("eye", "rotation_centre_m"), ("eye", "gaze_pitch_deg")),
     "finite virtual image": (("display", "virtual_image_m"),),
+    "tilted panel behind the magnifier": (("display", "panel_tilt_deg"),),
     "see-through viewpoint offset": (("display", "viewpoint_offset_m"),),
 }
+
+#: the magnifier's focal length when ``[simulate.display] magnifier_focal_m`` is not given (m)
+MAGNIFIER_FOCAL_M = 0.04
 
 
 def model_terms(cfg: dict) -> dict:
@@ -185,16 +212,35 @@ def model_terms(cfg: dict) -> dict:
         "rotation_centre_m": float(e.get("rotation_centre_m", 0.0)),
         "gaze_pitch_deg": float(e.get("gaze_pitch_deg", 0.0)),
         "virtual_image_m": float(d.get("virtual_image_m", 0.0)),
+        "panel_tilt_deg": float(d.get("panel_tilt_deg", 0.0)),
+        "magnifier_focal_m": float(d.get("magnifier_focal_m", MAGNIFIER_FOCAL_M)),
         "viewpoint_offset_m": off,
     }
+    from ..errors import InputError
+
     for k in ("rotation_centre_m", "virtual_image_m"):
         if not (math.isfinite(out[k]) and out[k] >= 0.0):
-            from ..errors import InputError
-
             tab = "eye" if k.startswith("rotation") else "display"
             raise InputError(
                 f"expected a distance >= 0 (m), got {out[k]!r}", key=f"simulate.{tab}.{k}"
             )
+    if not (math.isfinite(out["panel_tilt_deg"]) and abs(out["panel_tilt_deg"]) < 45.0):
+        raise InputError(
+            f"expected a tilt between -45 and 45 deg, got {out['panel_tilt_deg']!r}",
+            key="simulate.display.panel_tilt_deg",
+        )
+    F = out["magnifier_focal_m"]
+    if not (math.isfinite(F) and F > 0.0):
+        raise InputError(
+            f"expected a focal length > 0 (m), got {F!r}", key="simulate.display.magnifier_focal_m"
+        )
+    D = out["virtual_image_m"]
+    if out["panel_tilt_deg"] != 0.0 and 0.0 < D <= F:
+        raise InputError(
+            f"the virtual image ({D} m from the eye) must lie beyond the magnifier, which is "
+            f"one focal length ({F} m) in front of the eye",
+            key="simulate.display.virtual_image_m",
+        )
     return out
 
 
@@ -212,7 +258,10 @@ def with_terms(cfg: dict, on) -> dict:
 
 def _terms_on(t: dict) -> bool:
     return bool(
-        t["rotation_centre_m"] > 0 or t["virtual_image_m"] > 0 or np.any(t["viewpoint_offset_m"])
+        t["rotation_centre_m"] > 0
+        or t["virtual_image_m"] > 0
+        or t["panel_tilt_deg"] != 0
+        or np.any(t["viewpoint_offset_m"])
     )
 
 
@@ -227,12 +276,49 @@ def _ray_matrix(disp: Display, t: dict, c: np.ndarray, design: np.ndarray) -> np
     ``c`` (the module docstring's ``w``)."""
     r = R_CAM_HEAD.T @ np.linalg.inv(disp.K()) @ np.linalg.inv(disp.homography())
     D = t["virtual_image_m"]
-    if D <= 0.0:
+    beta = t.get("panel_tilt_deg", 0.0)
+    if D <= 0.0 and beta == 0.0:
         return r
     th = math.radians(disp.cant_deg)
     n = R_CAM_HEAD.T @ np.array([math.sin(th), 0.0, math.cos(th)])
     a = R_CAM_HEAD.T @ np.array([0.0, 0.0, 1.0])
-    return (np.outer(design - c, n) + D * (n @ a) * np.eye(3)) @ r
+    if beta == 0.0:
+        return (np.outer(design - c, n) + D * (n @ a) * np.eye(3)) @ r
+    return _magnifier_ray_matrix(r, n, th, D, math.radians(beta), t["magnifier_focal_m"], c, design)
+
+
+def _magnifier_ray_matrix(
+    r: np.ndarray,
+    n: np.ndarray,
+    cant_rad: float,
+    D: float,
+    beta_rad: float,
+    F: float,
+    c: np.ndarray,
+    design: np.ndarray,
+) -> np.ndarray:
+    """``A`` (3 x 3) of a microdisplay panel tilted by ``beta`` about the module's vertical
+    axis behind a thin magnifier of focal length ``F`` (the module docstring's
+    ``panel_tilt_deg``), seen from ``c``; ``r`` the design rays, ``n`` the module axis.
+
+    Lens-centred, head frame: the panel point of pixel ``x`` is ``Y = T x + (u0 + tan(beta)
+    b1 . T x) n`` with ``T = F (I - n n^T) r / (n . r)_3`` (the transverse position a design
+    ray from the focal point ``l`` reaches after the lens), ``u0 = F v / (F + v)`` (the lens
+    formula, ``v = D (n . a) - F`` the virtual image's distance from the lens; ``u0 = F`` for
+    ``D = 0``, the image at infinity); its virtual image is ``V = F Y / (F - n . Y)`` and the
+    ray from ``E = c - (l + F n)`` is ``F Y - (F - n . Y) E``, linear in the homogeneous
+    pixel."""
+    # n . (r x) is the same for every pixel of the design's flat, square-pixel image (its
+    # plane is perpendicular to n): the first two entries of n^T r vanish
+    nr = n @ r
+    T = F * (np.eye(3) - np.outer(n, n)) @ r / nr[2]
+    b1 = R_CAM_HEAD.T @ np.array([math.cos(cant_rad), 0.0, -math.sin(cant_rad)])
+    v = D * math.cos(cant_rad) - F if D > 0.0 else math.inf
+    u0 = F if not math.isfinite(v) else F * v / (F + v)
+    e3 = np.array([0.0, 0.0, 1.0])
+    Y = T + np.outer(n, u0 * e3 + math.tan(beta_rad) * (b1 @ T))
+    E = np.asarray(c, float) - (np.asarray(design, float) + F * n)
+    return F * Y - F * np.outer(E, e3) + np.outer(E, n @ Y)
 
 
 def _camera_from_rays(A: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -401,6 +487,8 @@ def simulate_session(rng: np.random.Generator, cfg: dict, pattern: str, eye_m: n
                 "rotation_centre_m": terms["rotation_centre_m"],
                 "gaze_pitch_deg": terms["gaze_pitch_deg"],
                 "virtual_image_m": terms["virtual_image_m"],
+                "panel_tilt_deg": terms["panel_tilt_deg"],
+                "magnifier_focal_m": terms["magnifier_focal_m"],
                 **{
                     f"viewpoint_offset_{a}_m": float(v)
                     for a, v in zip("xyz", terms["viewpoint_offset_m"])
