@@ -210,20 +210,52 @@ def bin_distances(
     variant: str = "nominal",
 ):
     """Per-sample distances (mm) from each trial's centre point within one bin, with the
-    subject of each value (for the Weibull fit of Paper I, Fig. 6.2)."""
+    subject of each value (for the Weibull fit of Paper I, Fig. 6.2): the values of
+    :func:`bin_distance_parts` joined."""
+    parts = bin_distance_parts(eye, trials, trial_ids, bin_number, n_bins, bin_s, variant)
+    return (
+        np.concatenate([v for v, _ in parts.values()]),
+        np.concatenate([g for _, g in parts.values()]),
+    )
+
+
+def bin_distance_parts(
+    eye: pd.DataFrame,
+    trials: pd.DataFrame,
+    trial_ids,
+    bin_number: int,
+    n_bins: int,
+    bin_s: float,
+    variant: str = "nominal",
+) -> dict:
+    """``{trial: (distances (mm), subjects)}`` for the trials of ``trial_ids`` that the table
+    holds, in table order: the per-sample distances from the trial's centre point within bin
+    ``bin_number`` (1-based) of ``n_bins`` bins of ``bin_s`` seconds (rate from the median
+    sample interval). The rows must be grouped by trial; each trial's rows are a slice of the
+    position columns read once (no per-trial table scan)."""
     pre = VARIANTS[variant]
     cols = [f"{pre}_{a}_m" for a in "xyz"]
     cols = [c for c in cols if eye[c].notna().any()] or cols  # planar (x, y): no z
     subj = dict(zip(trials["trial"], trials["subject"].astype(str)))
     want = set(trial_ids)
-    vals, groups = [], []
-    for tr, g in eye[eye["trial"].isin(want)].groupby("trial", sort=False):
-        t = g["t_s"].to_numpy()
-        rate = 1.0 / np.median(np.diff(t))
+    tr = eye["trial"].to_numpy()
+    if len(tr) == 0:
+        return {}
+    starts = np.r_[0, np.flatnonzero(tr[1:] != tr[:-1]) + 1]
+    ends = np.r_[starts[1:], len(tr)]
+    if len(pd.unique(tr[starts])) != len(starts):
+        raise InputError("eye.parquet rows are not grouped by trial", key="trial")
+    pos = eye[cols].to_numpy(float)
+    t_all = eye["t_s"].to_numpy()
+    out = {}
+    for a, b in zip(starts, ends):
+        trial = tr[a]
+        if trial not in want:
+            continue
+        rate = 1.0 / np.median(np.diff(t_all[a:b]))
         n_need = int(round(n_bins * bin_s * rate))
         edges = (np.arange(n_bins + 1) * n_need) // n_bins
-        p = g[cols].to_numpy(float)[edges[bin_number - 1] : edges[bin_number]]
+        p = pos[a:b][edges[bin_number - 1] : edges[bin_number]]
         d = np.linalg.norm(p - p.mean(axis=0), axis=1) * 1e3
-        vals.append(d)
-        groups.append(np.full(len(d), subj.get(tr, tr), dtype=object))
-    return np.concatenate(vals), np.concatenate(groups)
+        out[trial] = (d, np.full(len(d), subj.get(trial, trial), dtype=object))
+    return out

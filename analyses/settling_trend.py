@@ -32,10 +32,11 @@ INPUTS = ["preprocessed"]
 PARAMETERS = P.PARAMETERS + P.BINS
 
 
-def compute(study, o, eye, trials):
+def compute(study, o, eye, trials, trend: bool = True):
     """Binned DCP of the aiming level and its settling-trend statistics.
 
-    Returns ``(binned table, SettlingTrend or None, design, not_applicable)``. The units are
+    Returns ``(binned table, SettlingTrend or None, design, not_applicable)``; with
+    ``trend=False`` the statistics are not computed (None) and the rest is the same. The units are
     subjects; one subject's repeated trials are the units of a single-subject analysis
     (labelled); a single trial gets the per-bin values only.
     """
@@ -54,6 +55,8 @@ def compute(study, o, eye, trials):
     unit = o["subject"] if design.unit == "subject" else "trial"
     if design.kind == "single trial":
         na["settling tests"] = "one trial: the per-bin values only, no test or trend"
+        return b, None, design, na
+    if not trend:
         return b, None, design, na
     tr = settling_trend(
         b,

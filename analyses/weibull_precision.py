@@ -89,8 +89,9 @@ def fixed_bin(o: dict) -> int:
 def run(study, params: dict, inputs) -> AnalysisResult:
     o = params
     eye, trials, inputs = P.load(inputs)
-    b, tr, design, na = S.compute(study, o, eye, trials)
     selected = o["bin"] == "best"
+    # the settling trend (a mixed model) only when it picks the bin
+    b, tr, design, na = S.compute(study, o, eye, trials, trend=selected)
     if selected and tr is None:  # one trial: the bin of its smallest mean DCP
         per = b.groupby("bin")["distance_from_center_point_mm"].mean()
         bin_number = int(per.idxmin())
@@ -101,10 +102,8 @@ def run(study, params: dict, inputs) -> AnalysisResult:
     ids = sorted(set(b["trial"]))
     # one subject: its trials are the resampled clusters
     clusters = trials.assign(subject=trials["trial"]) if design.unit == "trial" else trials
-    parts = [
-        P.bin_distances(eye, clusters, [t], bin_number, int(o["bins"]), float(o["bin_s"]))
-        for t in ids
-    ]
+    found = P.bin_distance_parts(eye, clusters, ids, bin_number, int(o["bins"]), float(o["bin_s"]))
+    parts = [found[t] for t in ids]  # trial order: the segments of the thinning
     x = np.concatenate([v for v, _ in parts])
     groups = np.concatenate([g for _, g in parts])
     segments = np.concatenate([np.full(len(v), i) for i, (v, _) in enumerate(parts)])

@@ -186,6 +186,29 @@ def test_weibull_precision_matches_direct_fit(synth):
     assert 10 <= e["weibull_n_effective"] < e["weibull_n_values"] / 3
 
 
+def test_weibull_best_bin_is_the_settling_trends_and_a_fixed_bin_needs_no_trend(synth):
+    """bin = "best" fits the settling trend's best bin (the trend is computed for it); a bin
+    fixed in advance gets the same binned table and design without the trend."""
+    import analyses.settling_trend as S
+
+    st = load_study("synth")
+    best = _run("weibull_precision", bin="best", n_boot=20, n_ad_boot=20, n_boot_weibull=20)
+    from pipeline.contract import resolve
+
+    mod = analyses.get("weibull_precision")  # its parameters resolved as the runner does
+    params = resolve(mod.PARAMETERS, st, {"name": "weibull_precision", "n_boot": 20}, None)
+    eye = read_parquet(synth / "data" / "synth" / "preprocessed" / "eye.parquet")
+    trials = read_parquet(synth / "data" / "synth" / "preprocessed" / "trials.parquet")
+    eye["trial"], trials["trial"] = eye["trial"].astype(str), trials["trial"].astype(str)
+    b1, tr1, d1, na1 = S.compute(st, dict(params), eye, trials)
+    b0, tr0, d0, na0 = S.compute(st, dict(params), eye, trials, trend=False)
+    assert tr1 is not None and tr0 is None
+    assert best.estimates["weibull_bin"] == tr1.best_bin
+    assert best.estimates["weibull_bin_selected_by_data"] == 1
+    pd.testing.assert_frame_equal(b0, b1)
+    assert d0.as_dict() == d1.as_dict() and na0 == na1
+
+
 def test_eye_offset_sensitivity(synth):
     res = _run("eye_offset_sensitivity", n_boot_sensitivity=20)
     e = res.estimates

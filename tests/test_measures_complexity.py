@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from scipy import stats as sst
 
 from pipeline.errors import InputError
+from pipeline.measures import complexity
 from pipeline.measures.complexity import _match_counts, antropy_scales, dfa, sample_entropy
 
 
@@ -96,7 +97,8 @@ def test_agrees_with_antropy_where_installed():
 def test_template_counts_include_ties_at_the_tolerance_like_the_pair_count(q, m, r_q):
     """Quantised series (steps of 0.1, like a force plate's) with an absolute tolerance of a
     whole number of steps: many template pairs sit exactly at the tolerance, and the k-d tree
-    count (B, A) must include them (``<=``) exactly as the pair-by-pair definition does."""
+    count (B, A) must include them (``<=``) exactly as the pair-by-pair definition does, both
+    when the tree lists the pairs and when it counts them (long series)."""
     x = np.asarray(q, float) * 0.1
     tol = r_q * 0.1
     b = a = 0
@@ -107,3 +109,9 @@ def test_template_counts_include_ties_at_the_tolerance_like_the_pair_count(q, m,
                 b += 1
                 a += abs(x[i + m] - x[j + m]) <= tol
     assert _match_counts(x, m, tol) == (b, a)
+    keep = complexity.PAIR_LIST_MAX
+    try:
+        complexity.PAIR_LIST_MAX = 0  # the counting path of series longer than the limit
+        assert _match_counts(x, m, tol) == (b, a)
+    finally:
+        complexity.PAIR_LIST_MAX = keep

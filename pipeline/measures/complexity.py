@@ -62,20 +62,36 @@ def _series(x) -> np.ndarray:
     return a
 
 
+#: most templates whose matching pairs are listed (:func:`_match_counts`): at most
+#: 4096 * 4095 / 2 pairs of two int64 indices (134 MB if every pair matched; sway series at
+#: r = 0.2 SD match 5-20 % of them); longer series are counted without a list
+PAIR_LIST_MAX = 4096
+
+
 def _match_counts(s: np.ndarray, m: int, tol: float):
     """B and A of Richman & Moorman for one series: pairs i < j of the N - m templates within
     ``tol`` (Chebyshev, ``<=``) for lengths m and m + 1.
 
-    Counted by a k-d tree over the templates (scipy ``cKDTree.count_neighbors`` with
-    ``p = inf``: pairs at Chebyshev distance ``<= tol``, the N - m self-pairs included, each
-    other pair twice), which counts whole blocks of templates at once instead of visiting
-    every matching pair. Exact: the distances are the same float differences as a pair-by-pair
-    count, and rounding is monotone, so a block's bounds decide as its members would (tests
-    compare with the brute-force count, ties at the tolerance included)."""
+    Found by a k-d tree over the length-m templates (scipy ``cKDTree``, ``p = inf``), which
+    takes whole blocks of templates at once instead of visiting every pair. Up to
+    :data:`PAIR_LIST_MAX` templates, the tree lists the B matching pairs (``query_pairs``) and
+    A counts those whose (m + 1)-th values are also within ``tol`` (the templates of both
+    lengths start at the same N - m points, so A's pairs are among B's): one traversal.
+    Longer series count B and A with ``count_neighbors`` on a tree of each length (the N - m
+    self-pairs included, each other pair twice), in bounded memory. Exact either way: the
+    distances are the same float differences as a pair-by-pair count, and rounding is
+    monotone, so a block's bounds decide as its members would (tests compare with the
+    brute-force count, ties at the tolerance included, on both paths)."""
     from scipy.spatial import cKDTree
 
     nt = len(s) - m
     emb = np.lib.stride_tricks.sliding_window_view(s, m + 1)[:nt]
+    if nt <= PAIR_LIST_MAX:
+        tree = cKDTree(np.ascontiguousarray(emb[:, :m]), balanced_tree=False)
+        pairs = tree.query_pairs(tol, p=np.inf, output_type="ndarray")
+        last = emb[:, m]
+        a = np.count_nonzero(np.abs(last[pairs[:, 0]] - last[pairs[:, 1]]) <= tol)
+        return len(pairs), int(a)
     counts = []
     for k in (m, m + 1):
         tree = cKDTree(np.ascontiguousarray(emb[:, :k]), balanced_tree=False)
