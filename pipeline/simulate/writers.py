@@ -46,7 +46,8 @@ from ..geometry.quaternion import (
     quat_to_rotation,
 )
 from ..ingest.recording import POSITION_UNITS
-from ..store import atomic_write_text
+from ..store import atomic_write_bytes, atomic_write_text
+from . import _numtext
 
 __all__ = [
     "to_source_frame",
@@ -103,6 +104,11 @@ def _format_rows(
     Rows holding a NaN are formatted cell by cell with NaN written as ``nan`` (a lost sample).
     """
     v = np.asarray(values, float)
+    if prefix is None and len(v):
+        # the formats the writers use, on whole columns (same bytes as ``%``; see _numtext)
+        mat = _numtext.format_rows(v, fmts, sep, eol, nan=nan)
+        if mat is not None:
+            return _numtext.matrix_bytes(mat).decode("ascii")
     row_fmt = sep.join(fmts)
     bad = np.isnan(v).any(axis=1)
     if prefix is None and not bad.any() and v.ndim == 2 and v.shape[1] == len(fmts):
@@ -196,11 +202,26 @@ def write_polhemus(
                 vals.append(np.where(lost[:, None], 0.0, q_src))
                 fmts += ["%7.4f"] * 4
         v = np.concatenate(vals, axis=1)
-        txt = _format_rows(v, fmts, "", "\n", prefix=None)
         head = f"0{int(st)} "
-        per_station.append([head + ln for ln in txt.split("\n")[:-1]])
-    lines = [rec for frame in zip(*per_station) for rec in frame]
-    atomic_write_text(path, "\r\n".join(lines) + "\r\n")
+        mat = _numtext.format_rows(v, fmts, "", "\r\n", lead=head) if len(v) else None
+        if mat is None:
+            txt = _format_rows(v, fmts, "", "\n", prefix=None)
+            mat = [head + ln + "\r\n" for ln in txt.split("\n")[:-1]]
+        per_station.append(mat)
+    if all(isinstance(m, np.ndarray) for m in per_station):
+        # one record per station per frame: the stations' rows interleaved frame by frame
+        # (rows padded on the left with the filler byte to one width)
+        w = max(m.shape[1] for m in per_station)
+        stacked = np.stack([np.pad(m, ((0, 0), (w - m.shape[1], 0))) for m in per_station], 1)
+        atomic_write_bytes(path, _numtext.matrix_bytes(stacked))
+        return
+    lines = [
+        _numtext.matrix_bytes(m).decode("ascii").splitlines(keepends=True)
+        if isinstance(m, np.ndarray)
+        else m
+        for m in per_station
+    ]
+    atomic_write_text(path, "".join(rec for frame in zip(*lines) for rec in frame) or "\r\n")
 
 
 # --------------------------------------------------------------------------- Motive

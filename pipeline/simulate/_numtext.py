@@ -1,0 +1,194 @@
+"""Numbers to text with numpy: the bytes of ``printf`` fixed-point formats for whole arrays.
+
+The writers format millions of numbers per study (a Motive export of 3,600 frames has 36,000);
+Python's ``%`` costs about 0.2 µs a number. :func:`format_rows` gives the same bytes for the
+formats the writers use, ``%[w].[d]f`` and ``%d``, computed on whole columns:
+
+* ``%.{d}f``: the value is rounded to ``d`` decimals as C's ``printf`` does, i.e. the exact
+  binary value rounded half to even. ``k = rint(v 10^d)`` is that integer unless ``v 10^d``
+  lies within rounding error of a half-integer; those few cells are rounded exactly
+  (:class:`fractions.Fraction`). The sign is the sign bit of ``v`` (``-0.000000`` for a
+  small negative value, as ``printf`` writes it). A width pads on the left with spaces.
+* ``%d`` of a float truncates towards zero (Python's ``%d``).
+
+NaN cells are written as the caller's ``nan`` text. Anything else (another format, an
+infinite value, a magnitude beyond 2^52 after scaling) returns None and the caller formats
+with Python, so the output never depends on which path ran.
+
+Rows are built as a ``(n, width)`` byte matrix with 0 as filler, then the fillers are
+dropped: :func:`format_rows` returns that matrix, :func:`matrix_bytes` the text.
+"""
+
+from __future__ import annotations
+
+import re
+from fractions import Fraction
+
+import numpy as np
+
+__all__ = ["format_rows", "matrix_bytes"]
+
+_SPEC = re.compile(r"%(\d*)(?:\.(\d+))?([fd])\Z")
+#: beyond this |v 10^d| a float no longer holds every integer plus a fraction
+_LIMIT = float(2**52)
+_MINUS, _SPACE = np.uint8(ord("-")), np.uint8(ord(" "))
+_POW10 = np.array([10**p for p in range(19)], dtype=np.int64)
+#: ``_DIGIT_AT[t][i]``: ASCII digit ``t`` (0 = hundreds) of ``i`` in 0..999
+_DIGIT_AT = np.array([[ord(f"{i:03d}"[t]) for i in range(1000)] for t in range(3)], np.uint8)
+
+
+def _parse(fmt: str):
+    m = _SPEC.match(fmt)
+    if m is None:
+        return None
+    width = int(m.group(1) or 0)
+    kind = m.group(3)
+    if kind == "d":
+        if m.group(2) is not None:
+            return None
+        return ("d", 0, width)
+    if m.group(2) is None:  # "%f" is "%.6f"
+        return ("f", 6, width)
+    d = int(m.group(2))
+    if d > 15:
+        return None
+    return ("f", d, width)
+
+
+def _cells(block: np.ndarray, kind: str, d: int, width: int, nan: bytes) -> np.ndarray | None:
+    """``(w, n, g)`` bytes of one ``(n, g)`` group of columns sharing a format: character
+    position first (each position a contiguous plane), right-aligned, 0 as filler."""
+    shape = block.shape
+    x = block.reshape(-1)
+    if x.size == 0:
+        return np.zeros((0,) + shape, np.uint8)
+    isnan = np.isnan(x)
+    has_nan = bool(isnan.any())
+    if has_nan:
+        x = np.where(isnan, 0.0, x)
+    if not np.isfinite(x).all():
+        return None
+    if kind == "d":
+        k = np.trunc(x)
+        if (np.abs(k) >= _LIMIT).any():
+            return None
+        ki = k.astype(np.int64)
+        neg = ki < 0
+        mag = np.abs(ki)
+    else:
+        s = x * float(10**d)
+        if (np.abs(s) >= _LIMIT).any():
+            return None
+        k = np.rint(s)
+        # |v 10^d - s| <= ulp(s) / 2 <= 2^-53 |s|: a cell further than 2^-50 |s| from a
+        # half-integer rounds like its exact value; the few closer ones are rounded exactly
+        off = np.abs(s - k)
+        off -= 0.5
+        np.abs(off, out=off)
+        amb = off <= np.maximum(np.abs(s) * 2.0**-50, 2.0**-60)
+        if has_nan:
+            amb &= ~isnan
+        mag = np.abs(k).astype(np.int64)
+        if amb.any():
+            scale = 10**d
+            for i in np.flatnonzero(amb):
+                mag[i] = abs(round(Fraction(float(x[i])) * scale))
+        neg = np.signbit(x)
+    if has_nan:
+        neg &= ~isnan
+    ip = mag // _POW10[d] if d else mag
+    # digits of the integer part (at least one)
+    top = int(ip.max()) if ip.size else 0
+    nd = np.ones(ip.shape, np.int8)
+    for p in range(1, len(str(top))):
+        nd += ip >= _POW10[p]
+    n_int = int(nd.max()) if nd.size else 1
+    dot = 1 if d else 0
+    length = nd + neg.astype(np.int8)
+    length += d + dot
+    w = max(width, int(length.max()) if length.size else 1, len(nan))
+    out = np.zeros((w, x.size), np.uint8)
+    # digit j from the right of the magnitude (decimals first), from chunks of three
+    q = mag
+    j = 0
+    row = w - 1
+    while j < d + n_int:
+        q2 = q // 1000
+        c = q - q2 * 1000
+        q = q2
+        for t in range(3):
+            if j >= d + n_int:
+                break
+            if j == d and dot:
+                out[row] = ord(".")
+                row -= 1
+            np.take(_DIGIT_AT[2 - t], c, out=out[row])
+            if j >= d:
+                p = j - d  # position in the integer part, 0 = ones
+                if p > 0:
+                    out[row] *= nd > p
+                if p > 0 and neg.any():
+                    out[row] += _MINUS * (neg & (nd == p))
+            row -= 1
+            j += 1
+    # a sign left of the widest integer part
+    if row >= 0 and neg.any():
+        out[row] = _MINUS * (neg & (nd == n_int))
+    if width:
+        for r in range(min(width, w)):
+            pos = w - 1 - r
+            out[pos] += _SPACE * (length <= r)
+    if has_nan:
+        out[:, isnan] = 0
+        if nan:
+            out[w - len(nan) :, isnan] = np.frombuffer(nan, np.uint8)[:, None]
+    return out.reshape((w,) + shape)
+
+
+def format_rows(
+    values: np.ndarray, fmts: list[str], sep: str, eol: str, nan: str = "", lead: str = ""
+) -> np.ndarray | None:
+    """Rows ``lead + sep.join(fmt % v) + eol`` of a 2-D float array as a ``(n, width)``
+    uint8 matrix with 0 as filler (see :func:`matrix_bytes`); None when a format or a value
+    is outside what this module reproduces exactly (the caller then uses Python's ``%``)."""
+    v = np.asarray(values, float)
+    if v.ndim != 2 or v.shape[1] != len(fmts) or len(fmts) == 0:
+        return None
+    specs = [_parse(f) for f in fmts]
+    if any(s is None for s in specs):
+        return None
+    n, m = v.shape
+    nan_b, sep_b, eol_b, lead_b = (s.encode("ascii") for s in (nan, sep, eol, lead))
+    groups: dict[tuple, list[int]] = {}
+    for j, s in enumerate(specs):
+        groups.setdefault(s, []).append(j)
+    cells: list[np.ndarray | None] = [None] * m
+    for (kind, d, width), cols in groups.items():
+        c = _cells(v[:, cols], kind, d, width, nan_b)
+        if c is None:
+            return None
+        for i, j in enumerate(cols):
+            cells[j] = c[:, :, i]
+    widths = [c.shape[0] for c in cells if c is not None]
+    total = len(lead_b) + sum(widths) + len(sep_b) * (m - 1) + len(eol_b)
+    out = np.zeros((n, total), np.uint8)
+    at = 0
+    if lead_b:
+        out[:, : len(lead_b)] = np.frombuffer(lead_b, np.uint8)
+        at = len(lead_b)
+    for j, c in enumerate(cells):
+        assert c is not None
+        out[:, at : at + c.shape[0]] = c.T
+        at += c.shape[0]
+        tail = sep_b if j < m - 1 else eol_b
+        if tail:
+            out[:, at : at + len(tail)] = np.frombuffer(tail, np.uint8)
+            at += len(tail)
+    return out
+
+
+def matrix_bytes(mat: np.ndarray) -> bytes:
+    """The text of a row matrix from :func:`format_rows`: its bytes in row order, fillers
+    (0) dropped."""
+    flat = mat.reshape(-1)
+    return flat[flat != 0].tobytes()
