@@ -110,13 +110,19 @@ def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v + w * t + np.cross(u, t)
 
 
-def matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """Unit quaternions (scalar first, ``w >= 0``) of rotation matrices ``(..., 3, 3)``."""
+def matrix_to_quat(m: np.ndarray, orthonormal: bool = False) -> np.ndarray:
+    """Unit quaternions (scalar first, ``w >= 0``) of rotation matrices ``(..., 3, 3)``.
+
+    ``orthonormal=True`` skips SciPy's determinant and orthogonality checks (its
+    ``assume_valid``), for matrices that are rotations by construction (built from
+    orthonormal frames, to rounding): the quaternions are the same as with the checks, which
+    leave such matrices unchanged; anything else would give a wrong result.
+    """
     m = np.asarray(m, dtype=float)
     shape = m.shape[:-2]
     from scipy.spatial.transform import Rotation
 
-    r = Rotation.from_matrix(m.reshape(-1, 3, 3))
+    r = Rotation.from_matrix(m.reshape(-1, 3, 3), assume_valid=orthonormal)
     return quat_canonical(rotation_to_quat(r)).reshape(shape + (4,))
 
 

@@ -63,10 +63,18 @@ def look_rotation(forward: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
     """
     f = np.asarray(forward, float)
     f = f / np.linalg.norm(f, axis=-1, keepdims=True)
-    x = np.cross(f, np.broadcast_to(up, f.shape))
+    x = _cross(f, np.broadcast_to(np.asarray(up, float), f.shape))
     x /= np.linalg.norm(x, axis=-1, keepdims=True)
-    z = np.cross(x, f)
+    z = _cross(x, f)
     return np.stack([x, f, z], axis=-1)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` along the last axis: the products and differences ``np.cross`` computes
+    (``a1 b2 - a2 b1``, ...), without its axis handling."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def jitter_quaternions(
@@ -142,7 +150,7 @@ def hud_orientation(
     d_ap = (eye - eye.mean(axis=0)) @ ap
     tilt = -(1.0 - compensation) * d_ap / pendulum_m  # rad, positive = pitch up
     # pitch about the head's own x axis
-    qb = matrix_to_quat(base)
+    qb = matrix_to_quat(base, orthonormal=True)  # look_rotation: orthonormal columns
     qt = rotation_to_quat(Rotation.from_rotvec(np.outer(tilt, [1.0, 0.0, 0.0])))
     q = quat_multiply(qb, qt)
     if head_q is not None:
@@ -170,7 +178,10 @@ def hmd_orientation(
     d_h = np.asarray(pixel_in_hmd_m, float) - np.asarray(eye_in_hmd_m, float)
     lu = look_rotation(u)
     lh = look_rotation(d_h[None, :])[0]
-    q = matrix_to_quat(lu @ lh.T)
+    # lu @ lh.T as one (3N, 3) @ (3, 3) product (the same dot products as the stacked
+    # matmul, in one BLAS call); a product of two rotations, orthonormal to rounding
+    m = (lu.reshape(-1, 3) @ lh.T).reshape(lu.shape)
+    q = matrix_to_quat(m, orthonormal=True)
     if jitter_q is not None:
         q = quat_multiply(jitter_q, q)
     return q

@@ -24,6 +24,7 @@ not depend on which other trials are simulated with it.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -81,13 +82,22 @@ def lowpass_noise(white: np.ndarray, fs_hz: float, corner_hz: float, order: int 
     ``h`` its impulse response, so the stationary variance of ``y`` is 1 for unit white ``w``
     (Parseval). The caller discards a run-in so the output is stationary.
     """
+    b, a, gain = _unit_lowpass(order, float(corner_hz), float(fs_hz))
+    return signal.lfilter(b, a, white, axis=1) / gain
+
+
+@functools.lru_cache(maxsize=64)
+def _unit_lowpass(order: int, corner_hz: float, fs_hz: float) -> tuple:
+    """Butterworth ``(b, a)`` and the RMS gain ``sqrt(sum h_k^2)`` of its impulse response
+    (computed once per filter: every trial of a study uses the same few)."""
     b, a = signal.butter(order, corner_hz, fs=fs_hz)
     n_imp = int(min(max(20 * fs_hz / corner_hz, 1000), 200000))
     imp = np.zeros(n_imp)
     imp[0] = 1.0
     h = signal.lfilter(b, a, imp)
-    gain = float(np.sqrt(np.sum(h * h)))
-    return signal.lfilter(b, a, white, axis=1) / gain
+    b.setflags(write=False)
+    a.setflags(write=False)
+    return b, a, float(np.sqrt(np.sum(h * h)))
 
 
 def settling_envelope(t_s: np.ndarray, best_s: float = 13.5, depth: float = 0.45) -> np.ndarray:
