@@ -56,10 +56,11 @@ def _parse(fmt: str):
 
 
 def _cells(block: np.ndarray, kind: str, d: int, width: int, nan: bytes) -> np.ndarray | None:
-    """``(w, n, g)`` bytes of one ``(n, g)`` group of columns sharing a format: character
-    position first (each position a contiguous plane), right-aligned, 0 as filler."""
-    shape = block.shape
-    x = block.reshape(-1)
+    """``(w, g, n)`` bytes of one ``(n, g)`` group of columns sharing a format: character
+    position first, then column (each a contiguous run of rows), right-aligned, 0 as
+    filler."""
+    shape = block.shape[::-1]
+    x = np.ascontiguousarray(block.T).reshape(-1)
     if x.size == 0:
         return np.zeros((0,) + shape, np.uint8)
     isnan = np.isnan(x)
@@ -168,23 +169,23 @@ def format_rows(
         if c is None:
             return None
         for i, j in enumerate(cols):
-            cells[j] = c[:, :, i]
+            cells[j] = c[:, i]
     widths = [c.shape[0] for c in cells if c is not None]
     total = len(lead_b) + sum(widths) + len(sep_b) * (m - 1) + len(eol_b)
-    out = np.zeros((n, total), np.uint8)
+    # built character position first (contiguous rows of bytes), returned transposed
+    out = np.zeros((total, n), np.uint8)
     at = 0
-    if lead_b:
-        out[:, : len(lead_b)] = np.frombuffer(lead_b, np.uint8)
-        at = len(lead_b)
+    for ch in lead_b:
+        out[at] = ch
+        at += 1
     for j, c in enumerate(cells):
         assert c is not None
-        out[:, at : at + c.shape[0]] = c.T
+        out[at : at + c.shape[0]] = c
         at += c.shape[0]
-        tail = sep_b if j < m - 1 else eol_b
-        if tail:
-            out[:, at : at + len(tail)] = np.frombuffer(tail, np.uint8)
-            at += len(tail)
-    return out
+        for ch in sep_b if j < m - 1 else eol_b:
+            out[at] = ch
+            at += 1
+    return out.T
 
 
 def matrix_bytes(mat: np.ndarray) -> bytes:
