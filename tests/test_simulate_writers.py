@@ -243,3 +243,45 @@ def test_to_source_frame_inverts_the_reader_mapping(axes, seed):
     np.testing.assert_allclose(remap_positions(p_src, axes), pos, atol=1e-12)
     back = remap_quaternions(q_src, axes)
     assert _angle_deg(back, q).max() < 1e-6
+
+
+_NUMTEXT_FORMATS = ["%.6f", "%7.2f", "%7.4f", "%d", "%5d", "%.0f", "%.3f", "%12.3f", "%f"]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.one_of(
+            st.floats(min_value=-1e9, max_value=1e9) | st.just(float("nan")),
+            # exact ties of the last decimal (k / 128 is exact in binary): printf rounds
+            # them half to even
+            st.integers(-(10**6), 10**6).map(lambda k: k / 128.0),
+            st.sampled_from([0.0, -0.0, 5e-7, -5e-7, 0.0078125, 9.995, 999999.9999995]),
+        ),
+        min_size=1,
+        max_size=60,
+    ),
+    st.lists(st.sampled_from(_NUMTEXT_FORMATS), min_size=1, max_size=4),
+    st.sampled_from(["", "n/a"]),
+)
+def test_numeric_text_equals_printf(values, fmts, nan):
+    """The numpy formatter against Python's ``%`` (C printf semantics), cell by cell."""
+    from pipeline.simulate import _numtext
+
+    m = len(fmts)
+    v = np.array((values * m)[: (len(values) // m or 1) * m], float).reshape(-1, m)
+    mat = _numtext.format_rows(v, fmts, ",", "\r\n", nan=nan, lead="01 ")
+    ref = "".join(
+        "01 " + ",".join(nan if x != x else f % x for f, x in zip(fmts, row)) + "\r\n"
+        for row in v.tolist()
+    )
+    assert mat is not None
+    assert _numtext.matrix_bytes(mat).decode("ascii") == ref
+
+
+def test_numeric_text_declines_what_it_does_not_reproduce():
+    from pipeline.simulate import _numtext
+
+    assert _numtext.format_rows(np.ones((2, 1)), ["%.6g"], ",", "\n") is None
+    assert _numtext.format_rows(np.array([[np.inf]]), ["%.6f"], ",", "\n") is None
+    assert _numtext.format_rows(np.array([[1e300]]), ["%.6f"], ",", "\n") is None

@@ -289,26 +289,32 @@ def preprocess_trials(trials: list[dict], params: dict, offset: dict) -> tuple[p
     names = list(dict.fromkeys(str(t["trial"]) for t in trials))
     code_of = np.array([names.index(str(t["trial"])) for t in trials], np.int32)
     fcols = EYE_COLUMNS[1:-1]
-    total = sum(len(c["t_s"]) for c in out_parts)
-    block = np.empty((total, len(fcols)))
+    # trials in the order given, samples in time order within a trial: each group's rows
+    # are whole trials, written column by column at their trials' offsets
+    n_out = np.array([s[4].samples_out for s in stage1], np.int64)
+    start = np.r_[0, np.cumsum(n_out)]
+    total = int(start[-1])
+    columns = {name: np.empty(total) for name in fcols}
     flags = np.empty(total, np.uint16)
     codes = np.empty(total, np.int32)
-    # trials in the order given, samples in time order within a trial
-    pos = 0
-    for c in out_parts:  # within a group rows are already in trial order
-        m = len(c["t_s"])
-        for k, name in enumerate(fcols):
-            block[pos : pos + m, k] = c[name]
-        flags[pos : pos + m] = c["flags"]
-        codes[pos : pos + m] = c["_code"]
-        pos += m
-    order = np.argsort(codes, kind="stable")
-    if len(out_parts) > 1:
-        block, flags, codes = block[order], flags[order], codes[order]
-    df = pd.DataFrame(block, columns=fcols, copy=False)
-    df.insert(0, "trial", pd.Categorical.from_codes(code_of[codes], names))
-    df["flags"] = flags
-    return df[EYE_COLUMNS], [s[4] for s in stage1]
+    for c in out_parts:
+        tr = np.unique(c["_code"])
+        if len(out_parts) == 1 and len(tr) == len(trials):
+            dst: slice | np.ndarray = slice(0, total)  # every trial, already in order
+        else:
+            dst = np.concatenate([np.arange(start[i], start[i + 1]) for i in tr])
+        for name in fcols:
+            columns[name][dst] = c[name]
+        flags[dst] = c["flags"]
+        codes[dst] = c["_code"]
+    df = pd.DataFrame(
+        {
+            "trial": pd.Categorical.from_codes(code_of[codes], names),
+            **columns,
+            "flags": flags,
+        }
+    )
+    return df, [s[4] for s in stage1]
 
 
 #: sensor kinds (``[tracker].sensor_kinds`` or the sensor's role name): what was measured
@@ -411,6 +417,9 @@ def preprocess_study(study: Study | str, overrides: dict | None = None) -> dict:
     if not src.exists():
         raise InputError("no ingested samples; run `boresight ingest` first", path=src)
     samples = read_parquet(src, columns=_columns_present(src, SAMPLE_COLUMNS))
+    # the input's provenance is recorded by hash below; pandas would deep-copy it into
+    # every column and slice taken from the table
+    samples.attrs.clear()
     trials_tab = (
         read_parquet(src_t)
         if src_t.exists()
