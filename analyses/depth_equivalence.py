@@ -60,7 +60,6 @@ from pipeline.calibration.montecarlo import (
     NOISE_MODELS,
     MonteCarloGrid,
     noise_sd_px,
-    run_montecarlo,
 )
 from pipeline.contract import Param
 from pipeline.results import AnalysisResult
@@ -180,8 +179,12 @@ def _level_name(factor: str, level) -> str:
     return str(level).lower()
 
 
-def _z(grid: MonteCarloGrid, n: int, depth: float, g: dict, near: float) -> np.ndarray:
-    """Eyepoint-z errors (mm) of ``grid.iterations`` calibrations of one cell."""
+def _z(
+    grid: MonteCarloGrid, n: int, depth: float, g: dict, near: float, variates: dict | None = None
+) -> np.ndarray:
+    """Eyepoint-z errors (mm) of ``grid.iterations`` calibrations of one cell (RQ
+    decomposition): the values of ``run_montecarlo`` on the one-cell grid; ``variates`` a memo
+    of draws shared between distances and fields of view (their draws are the same)."""
     cell_grid = replace(
         grid,
         points=(int(n),),
@@ -192,24 +195,26 @@ def _z(grid: MonteCarloGrid, n: int, depth: float, g: dict, near: float) -> np.n
         near_m=float(near),
         display=replace(grid.display, hfov_deg=float(g["hfov_deg"])),
     )
-    res = run_montecarlo(cell_grid, show_progress=False, threads=1)
-    return res.values[0, res.decompositions.index("rq"), :, _Z]
+    (cell,) = cell_grid.cells()
+    return mc.cell_values(cell_grid, cell, ("rq",), variates)[0, :, _Z]
 
 
 def _iqr(a: np.ndarray, axis=-1) -> np.ndarray:
     """Interquartile range along ``axis``, NaNs left out (``np.nanpercentile``, linear).
 
-    Rows without a NaN go through ``np.percentile`` in one call (the same interpolation as
-    ``nanpercentile``'s per-row loop, so the same values); only rows with NaNs take that loop.
+    Rows without a NaN go through :func:`pipeline.calibration.montecarlo.percentiles` in one
+    call (the numbers of ``np.percentile``, which ``nanpercentile`` gives rows without NaN);
+    only rows with NaNs take ``nanpercentile``'s loop.
     """
     a = np.moveaxis(np.asarray(a, float), axis, -1)
     nan = np.isnan(a).any(axis=-1)
     if a.ndim == 1 or not nan.any():
-        q = (
-            np.nanpercentile(a, [25, 75], axis=-1)
-            if nan.any()
-            else np.percentile(a, [25, 75], axis=-1)
-        )
+        if nan.any():
+            q = np.nanpercentile(a, [25, 75], axis=-1)
+        elif np.isfinite(a).all():
+            q = mc.percentiles(a, (25.0, 75.0))
+        else:
+            q = np.percentile(a, [25, 75], axis=-1)
         return q[1] - q[0]
     out = np.empty(a.shape[:-1])
     q = np.percentile(a[~nan], [25, 75], axis=-1)
@@ -262,14 +267,18 @@ def run(study, params: dict, inputs) -> AnalysisResult:
     many = (int(params["many_points"]), float(params["many_depth_m"]))
     few = (int(params["few_points"]), float(params["few_depth_m"]))
     jobs = [(li, d) for li in range(len(lines)) for d in dists]
+    # the draws of a cell do not depend on the distance or the field of view: each is drawn
+    # once and shared by every geometry that has it (a line's distances, the fov lines)
+    variates: dict = {}
 
     def one(job):
         li, d = job
         g = lines[li]
-        return _z(grid, *many, g, d), _z(grid, *few, g, d)
+        return _z(grid, *many, g, d, variates), _z(grid, *few, g, d, variates)
 
     def one_iqr(d):
-        return float(_iqr(_z(grid, int(params["iqr_points"]), params["iqr_depth_m"], base, d)))
+        z = _z(grid, int(params["iqr_points"]), params["iqr_depth_m"], base, d, variates)
+        return float(_iqr(z))
 
     with ThreadPoolExecutor(2) as ex:  # numpy's loops release the GIL; 2 cores
         zs = list(ex.map(one, jobs))

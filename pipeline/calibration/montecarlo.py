@@ -55,7 +55,12 @@ import pandas as pd
 
 from ..errors import InputError
 from ..log import progress
-from .patterns import PATTERNS, TRANSLATIONAL_AIMING_SD_M, draw_constellations
+from .patterns import (
+    PATTERNS,
+    TRANSLATIONAL_AIMING_SD_M,
+    constellation_depths,
+    draw_constellation_variates,
+)
 
 log = logging.getLogger("boresight.montecarlo")
 
@@ -70,6 +75,8 @@ __all__ = [
     "variance_noise_fits",
     "noise_offsets",
     "homography_2d",
+    "cell_values",
+    "percentiles",
 ]
 
 NOISE_MODELS = ("normal", "rectangular", "fixed")
@@ -418,26 +425,63 @@ def _cell_display(grid: MonteCarloGrid, cell: Cell) -> Display:
     return replace(grid.display, cant_deg=cell.cant_deg, image_rotation_deg=cell.image_rotation_deg)
 
 
-def _simulate_inputs(grid: MonteCarloGrid, cell: Cell):
-    """Noisy correspondences of one cell: world (B, N, 3), image (B, N, 2), and for the
-    remedy the estimated display homography (B, 3, 3) or None."""
-    rng = np.random.default_rng(np.random.SeedSequence(grid.seed, spawn_key=cell.spawn_key()))
+def _cell_rng(grid: MonteCarloGrid, cell: Cell) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(grid.seed, spawn_key=cell.spawn_key()))
+
+
+def _variates_key(grid: MonteCarloGrid, cell: Cell) -> tuple:
+    """Everything :func:`_cell_variates` depends on (the nearest depth and the field of view
+    are not among it)."""
+    d = grid.display
+    return (
+        int(grid.seed),
+        cell.spawn_key(),
+        int(grid.iterations),
+        cell.pattern,
+        int(cell.n_points),
+        float(cell.noise_range_px),
+        cell.noise_model,
+        float(d.width_px),
+        float(d.height_px),
+        float(grid.margin),
+        float(grid.depth_jitter_m),
+    )
+
+
+def _cell_variates(grid: MonteCarloGrid, cell: Cell, rng: np.random.Generator):
+    """A cell's draws that do not depend on the depths or the field of view: screen
+    positions, depth variates and alignment-noise offsets, in the order drawn."""
     d = grid.display
     B = int(grid.iterations)
-    uv, z = draw_constellations(
-        cell.pattern,
-        cell.n_points,
-        B,
-        rng,
-        d.width_px,
-        d.height_px,
-        grid.near_m,
-        cell.depth_range_m,
-        grid.margin,
+    uv, w = draw_constellation_variates(
+        cell.pattern, cell.n_points, B, rng, d.width_px, d.height_px, grid.margin,
         grid.depth_jitter_m,
-    )
-    X = _points_world(uv, z, d)
+    )  # fmt: skip
     noise = noise_offsets(rng, (B, cell.n_points), cell.noise_range_px, cell.noise_model)
+    return uv, w, noise
+
+
+def _simulate_inputs(grid: MonteCarloGrid, cell: Cell, variates: dict | None = None):
+    """Noisy correspondences of one cell: world (B, N, 3), image (B, N, 2), and for the
+    remedy the estimated display homography (B, 3, 3) or None.
+
+    ``variates``: a memo of the cells' draws (:func:`_cell_variates`) shared by grids that
+    differ only in the nearest depth or the display's field of view (without the remedy, whose
+    homography draws follow them); the draws depend on the seed and the cell, not on those,
+    so the inputs are the same numbers as drawn afresh.
+    """
+    rng = _cell_rng(grid, cell)
+    d = grid.display
+    B = int(grid.iterations)
+    if variates is not None and not grid.remedy:
+        key = _variates_key(grid, cell)
+        if key not in variates:
+            variates[key] = _cell_variates(grid, cell, rng)
+        uv, w, noise = variates[key]
+    else:
+        uv, w, noise = _cell_variates(grid, cell, rng)
+    z = constellation_depths(cell.pattern, cell.n_points, w, grid.near_m, cell.depth_range_m)
+    X = _points_world(uv, z, d)
     disp = _cell_display(grid, cell)
     H = disp.homography()
     x = uv if disp.is_pinhole() else _apply_h(H, uv)
@@ -530,9 +574,49 @@ def run_chunk(grid: MonteCarloGrid, cells: list) -> dict:
     return {"values": np.ascontiguousarray(values.transpose(1, 0, 2, 3)), "dlt": dlt}
 
 
+#: cases per block of :func:`reprojection_rms`: its temporaries stay in the cache
+_RMS_BLOCK = 256
+
+
+def cell_values(
+    grid: MonteCarloGrid,
+    cell: Cell,
+    decompositions: tuple = DECOMPOSITIONS,
+    variates: dict | None = None,
+) -> np.ndarray:
+    """Per-iteration parameters ``(len(decompositions), B, len(PARAMETERS))`` of one cell
+    without the remedy: the numbers :func:`run_montecarlo` gives for a grid of this one cell
+    (the same draws, the same batched DLT of its ``B`` calibrations), computing only the
+    decompositions asked for and neither condition numbers nor reprojection errors.
+
+    ``variates``: a memo of draws shared between grids that differ only in the nearest depth
+    or the field of view (see :func:`_simulate_inputs`).
+    """
+    if grid.remedy:
+        raise ValueError("cell_values does not compute the remedy; use run_montecarlo")
+    X, x, _ = _simulate_inputs(grid, cell, variates)
+    R_true, C_true = grid.display.R(), grid.display.C()
+    with np.errstate(all="ignore"):
+        P = np.asarray(_batch().dlt_batch(X, x, normalize=grid.normalize))
+        return np.stack([_decomposition_values(P, m, R_true, C_true) for m in decompositions])
+
+
 def reprojection_rms(P: np.ndarray, X: np.ndarray, x: np.ndarray) -> np.ndarray:
     """RMS reprojection error (px) per case, ``sqrt(mean_i ||x_i - pi(P X_i)||^2)``; the same
-    numbers as the calibration core's ``reprojection_rms_batch`` by one batched matmul."""
+    numbers as the calibration core's ``reprojection_rms_batch`` by one batched matmul.
+
+    Computed in blocks of :data:`_RMS_BLOCK` cases (each case's numbers do not depend on the
+    block it is in)."""
+    if X.shape[0] <= _RMS_BLOCK:
+        return _reprojection_rms(P, X, x)
+    out = np.empty(X.shape[0])
+    for s in range(0, X.shape[0], _RMS_BLOCK):
+        sl = slice(s, s + _RMS_BLOCK)
+        out[sl] = _reprojection_rms(P[sl], X[sl], x[sl])
+    return out
+
+
+def _reprojection_rms(P: np.ndarray, X: np.ndarray, x: np.ndarray) -> np.ndarray:
     X0, X1, X2 = X[..., 0], X[..., 1], X[..., 2]
     h = [
         X0 * P[:, k, 0, None] + X1 * P[:, k, 1, None] + X2 * P[:, k, 2, None] + P[:, k, 3, None]
@@ -586,9 +670,10 @@ class MonteCarloResult:
         cf = self.cell_frame()
         idx_cell = np.repeat(np.arange(nc), nd * B)
         out = cf.iloc[idx_cell].reset_index(drop=True)
-        out["decomposition"] = pd.Categorical(
-            np.tile(np.repeat(np.array(self.decompositions), B), nc),
-            categories=list(self.decompositions),
+        # codes into the categories, not a million strings to look up
+        codes = np.tile(np.repeat(np.arange(nd, dtype=np.int8), B), nc)
+        out["decomposition"] = pd.Categorical.from_codes(
+            codes, categories=pd.Index([str(m) for m in self.decompositions])
         )
         out["iteration"] = np.tile(np.arange(B), nc * nd)
         flat = self.values.reshape(-1, npar)
@@ -619,7 +704,7 @@ def _stats(a: np.ndarray, axis: int) -> dict:
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         if fin.all():  # fast path, same numbers
-            q25, q50, q75 = np.percentile(a, [25, 50, 75], axis=-1)
+            q25, q50, q75 = percentiles(a)
             var = a.var(axis=-1, ddof=1)
             mean = a.mean(axis=-1)
         else:
@@ -635,6 +720,44 @@ def _stats(a: np.ndarray, axis: int) -> dict:
             "variance": var,
             "iqr": q75 - q25,
         }
+
+
+def percentile_of_sorted(srt: np.ndarray, q: float) -> np.ndarray:
+    """The ``q``-th percentile along the last axis of ``srt``, already sorted along it: the
+    numbers of ``np.percentile(a, q, axis=-1)`` (its default linear method, finite data).
+
+    numpy finds the two order statistics around the virtual index ``(n - 1) q / 100`` by a
+    partial sort and interpolates between them (``_lerp``: ``a + (b - a) g``, or
+    ``b - (b - a)(1 - g)`` for ``g >= 0.5``); here they are read from one full sort, which is
+    faster than three partial ones of the same rows, and interpolated by the same operations.
+    """
+    n = srt.shape[-1]
+    v = (n - 1) * (q / 100.0)
+    if v >= n - 1:
+        i = j = -1
+    elif v < 0:
+        i = j = 0
+    else:
+        i = int(math.floor(v))
+        j = i + 1
+    g = v - i
+    lo, hi = srt[..., i], srt[..., j]
+    d = hi - lo
+    return hi - d * (1 - g) if g >= 0.5 else lo + d * g
+
+
+def percentiles(a: np.ndarray, q=(25.0, 50.0, 75.0)) -> np.ndarray:
+    """``np.percentile(a, q, axis=-1)`` of finite ``a`` (``q`` a sequence), by one sort per row.
+
+    Rows holding a zero go through ``np.percentile`` itself: ``-0.0`` and ``0.0`` compare
+    equal, so which of them a sort and a partial sort put at an order statistic can differ.
+    """
+    srt = np.sort(a, axis=-1)
+    out = np.stack([percentile_of_sorted(srt, float(p)) for p in q])
+    zero = (a == 0).any(axis=-1)
+    if zero.any():
+        out[:, zero] = np.percentile(a[zero], list(q), axis=-1)
+    return out
 
 
 def summarize_arrays(res: MonteCarloResult) -> pd.DataFrame:
@@ -706,41 +829,90 @@ def variance_noise_fits(summary: pd.DataFrame) -> pd.DataFrame:
     "variance ... increases linearly as a function of alignment noise"). ``r2`` is the squared
     Pearson correlation, as ``scipy.stats.linregress`` reports it.
     """
-    keys = [
-        "pattern",
-        "n_points",
-        "depth_range_m",
-        "noise_model",
-        "cant_deg",
-        "image_rotation_deg",
-        "decomposition",
-        "parameter",
+    keys = list(_FIT_KEYS)
+    cols = keys + ["n_levels", "intercept", "slope_per_px2", "r2", "slope_per_px", "r2_vs_sd"]
+    if summary.empty:
+        return pd.DataFrame([], columns=cols)
+    gid = summary.groupby(keys, sort=False, observed=True).ngroup().to_numpy()
+    s_all = summary["noise_sd_px"].to_numpy(float)
+    y_all = summary["variance"].to_numpy(float)
+    # rows of each series (in order of first appearance, as the group-by iterates), sorted by
+    # noise SD within the series
+    order = np.lexsort((s_all, gid))
+    counts = np.bincount(gid)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    first = order[starts]  # each series' row with the smallest noise SD
+    key_rows = list(summary[keys].iloc[np.sort(first)].itertuples(index=False, name=None))
+    key_of = dict(zip(gid[np.sort(first)], key_rows))
+    fitted: dict[int, tuple] = {}
+    # series whose noise levels are distinct and whose variances are all finite, grouped by
+    # their number of levels: one array operation per group of series (each row reduced as
+    # the single series is, so the same numbers)
+    for L in np.unique(counts):
+        gs = np.flatnonzero(counts == L)
+        idx = order[starts[gs, None] + np.arange(L)]  # (series, L)
+        S, Y = s_all[idx], y_all[idx]
+        fast = np.isfinite(Y).all(axis=1) & (np.diff(S, axis=1) > 0).all(axis=1) & (L >= 3)
+        if fast.any():
+            Sf, Yf = np.ascontiguousarray(S[fast]), np.ascontiguousarray(Y[fast])
+            ok = np.ptp(Sf, axis=1) != 0
+            a, b, r2 = _lines(Sf**2, Yf)
+            _, b1, r21 = _lines(Sf, Yf)
+            for j, g in enumerate(gs[fast]):
+                if ok[j]:
+                    fitted[g] = (int(L), a[j], b[j], r2[j], b1[j], r21[j])
+        for g, row in zip(gs[~fast], idx[~fast]):
+            f = _fit_series(s_all[np.sort(row)], y_all[np.sort(row)])
+            if f is not None:
+                fitted[g] = f
+    rows = [
+        dict(zip(keys, key_of[g])) | dict(zip(cols[len(keys) :], fitted[g]))
+        for g in range(len(counts))
+        if g in fitted
     ]
-    rows = []
-    for k, g in summary.groupby(keys, sort=False, observed=True):
-        g = g.sort_values("noise_sd_px")
-        s = g["noise_sd_px"].to_numpy(float)
-        y = g["variance"].to_numpy(float)
-        ok = np.isfinite(y)
-        if ok.sum() < 3 or np.ptp(s[ok]) == 0:
-            continue
-        a, b, r2 = _line(s[ok] ** 2, y[ok])
-        _, b1, r21 = _line(s[ok], y[ok])
-        rows.append(
-            dict(zip(keys, k))
-            | {
-                "n_levels": int(ok.sum()),
-                "intercept": a,
-                "slope_per_px2": b,
-                "r2": r2,
-                "slope_per_px": b1,
-                "r2_vs_sd": r21,
-            }
-        )
-    return pd.DataFrame(
-        rows,
-        columns=keys + ["n_levels", "intercept", "slope_per_px2", "r2", "slope_per_px", "r2_vs_sd"],
-    )
+    return pd.DataFrame(rows, columns=cols)
+
+
+#: the factors that make one series of :func:`variance_noise_fits`
+_FIT_KEYS = (
+    "pattern",
+    "n_points",
+    "depth_range_m",
+    "noise_model",
+    "cant_deg",
+    "image_rotation_deg",
+    "decomposition",
+    "parameter",
+)
+
+
+def _fit_series(s, y):
+    """One series' two fits (rows in table order, sorted here as ``sort_values`` sorts them),
+    for series with tied noise levels or non-finite variances; None with too few levels."""
+    o = np.argsort(s, kind="quicksort")
+    s, y = s[o], y[o]
+    ok = np.isfinite(y)
+    if ok.sum() < 3 or np.ptp(s[ok]) == 0:
+        return None
+    a, b, r2 = _line(s[ok] ** 2, y[ok])
+    _, b1, r21 = _line(s[ok], y[ok])
+    return int(ok.sum()), a, b, r2, b1, r21
+
+
+def _lines(x, y):
+    """:func:`_line` of each row of ``x`` and ``y`` (series, levels); every row reduced
+    along the contiguous last axis, as a single series is."""
+    xm = x.mean(axis=1)
+    ym = y.mean(axis=1)
+    dx = x - xm[:, None]
+    dy = y - ym[:, None]
+    sxx = (dx**2).sum(axis=1)
+    sxy = (dx * dy).sum(axis=1)
+    syy = (dy**2).sum(axis=1)
+    b = sxy / sxx
+    with np.errstate(all="ignore"):
+        r2 = np.where(syy > 0, (sxy * sxy) / (sxx * syy), np.nan)
+    return ym - b * xm, b, r2
 
 
 def _line(x, y):

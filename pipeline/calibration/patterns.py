@@ -53,6 +53,8 @@ __all__ = [
     "pattern_depth_levels",
     "points_from_screen",
     "draw_constellations",
+    "draw_constellation_variates",
+    "constellation_depths",
     "TRANSLATIONAL_AIMING_SD_M",
 ]
 
@@ -188,13 +190,38 @@ def draw_constellations(
     each point varies from iteration to iteration by ``N(0, depth_jitter_m)``, the user's
     translational head-aiming precision (thesis 7.1.1). ``Random`` draws
     ``u ~ U(margin W, (1-margin) W)``, ``v`` likewise, ``Z ~ U(near, near + range)``.
+
+    The draws are :func:`draw_constellation_variates` (which do not depend on the depths) and
+    the depths :func:`constellation_depths` of them.
+    """
+    uv, w = draw_constellation_variates(
+        pattern, n_points, iterations, rng, width_px, height_px, margin, depth_jitter_m
+    )
+    return uv, constellation_depths(pattern, n_points, w, near_m, range_m)
+
+
+def draw_constellation_variates(
+    pattern: str,
+    n_points: int,
+    iterations: int,
+    rng: np.random.Generator,
+    width_px: float,
+    height_px: float,
+    margin: float = 0.1,
+    depth_jitter_m: float = TRANSLATIONAL_AIMING_SD_M,
+):
+    """The random part of :func:`draw_constellations`: screen positions ``(B, N, 2)`` px and
+    the depth variate ``(B, N)``, neither depending on the nearest depth or the depth range.
+
+    The depth variate is ``U(0, 1)`` for ``Random`` (the fraction of the depth range; drawn as
+    ``rng.uniform`` draws it, one double per point in the same order) and the
+    ``N(0, depth_jitter_m)`` jitter (m) for the grid patterns.
     """
     n = int(n_points)
     if pattern == "Random":
         u = rng.uniform(margin * width_px, (1 - margin) * width_px, (iterations, n))
         v = rng.uniform(margin * height_px, (1 - margin) * height_px, (iterations, n))
-        z = rng.uniform(near_m, near_m + range_m, (iterations, n))
-        return np.stack([u, v], axis=-1), z
+        return np.stack([u, v], axis=-1), rng.random((iterations, n))
     k = math.isqrt(n)
     if k * k != n or k < 3:
         raise InputError(
@@ -202,7 +229,19 @@ def draw_constellations(
             key="n_points",
         )
     uv = np.broadcast_to(crosshair_grid(k, width_px, height_px, margin), (iterations, n, 2))
-    z = pattern_depth_levels(pattern, k, near_m, range_m)[None, :] + rng.normal(
-        0.0, depth_jitter_m, (iterations, n)
-    )
-    return np.array(uv), z
+    return np.array(uv), rng.normal(0.0, depth_jitter_m, (iterations, n))
+
+
+def constellation_depths(
+    pattern: str, n_points: int, variate: np.ndarray, near_m: float, range_m: float
+) -> np.ndarray:
+    """Depths ``(B, N)`` m of the points from their :func:`draw_constellation_variates`.
+
+    ``Random``: ``near + (high - near) U`` with ``high = near + range``, the operations of
+    ``rng.uniform(near, near + range)`` (numpy: ``low + (high - low) * next_double``), so the
+    same numbers; grid patterns: the pattern's depth level of each crosshair plus the jitter.
+    """
+    if pattern == "Random":
+        return near_m + ((near_m + range_m) - near_m) * variate
+    k = math.isqrt(int(n_points))
+    return pattern_depth_levels(pattern, k, near_m, range_m)[None, :] + variate
