@@ -115,3 +115,15 @@ def test_template_counts_include_ties_at_the_tolerance_like_the_pair_count(q, m,
         assert _match_counts(x, m, tol) == (b, a)
     finally:
         complexity.PAIR_LIST_MAX = keep
+
+
+def test_batched_sample_entropy_equals_one_series_at_a_time():
+    """Several long series are counted two at a time (threads); each value must equal the
+    series' own single call (the serial path), bit for bit."""
+    rng = np.random.default_rng(7)
+    x = np.cumsum(rng.normal(size=(5, 1500)), axis=1)
+    x[2] = 1.0  # constant: NaN, skipped by the count
+    got = sample_entropy(np.diff(x, axis=1), m=2, r=0.2)
+    one = [sample_entropy(np.diff(row), m=2, r=0.2) for row in x]
+    np.testing.assert_array_equal(got, np.array(one))
+    assert np.isnan(got[2]) and np.isfinite(got[[0, 1, 3, 4]]).all()

@@ -45,6 +45,7 @@ exponents and crossover phenomena in nonstationary heartbeat time series. Chaos 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
@@ -114,8 +115,22 @@ def sample_entropy(x, m: int = 2, r: float = 0.2, r_absolute: bool = False) -> n
     tol = np.full(len(flat), float(r)) if r_absolute else float(r) * sd
     ok = (sd > 0) & (tol > 0)
     out = np.full(len(flat), np.nan)
-    for k in np.flatnonzero(ok):
-        b, aa = _match_counts(flat[k], m, float(tol[k]))
+    todo = np.flatnonzero(ok)
+
+    def one(k):
+        return _match_counts(flat[k], m, float(tol[k]))
+
+    # the k-d tree counts run without the GIL: two series at once on two cores when there
+    # are several long ones (the counts, and so the values, do not depend on it)
+    workers = min(2, os.cpu_count() or 1) if len(todo) > 1 and a.shape[-1] >= 1000 else 1
+    if workers > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            counts = list(pool.map(one, todo))
+    else:
+        counts = [one(k) for k in todo]
+    for k, (b, aa) in zip(todo, counts):
         out[k] = -math.log(aa / b) if aa > 0 and b > 0 else np.inf
     return out.reshape(a.shape[:-1]) if a.ndim > 1 else out[0]
 
