@@ -214,3 +214,62 @@ def test_reads_the_simulator_fastrak_writer(tmp_path):
     # three angles each off by <= 0.005 deg: the rotation is off by < 0.015 deg
     ang = np.degrees(quat_angle_between(s[["qw", "qx", "qy", "qz"]].to_numpy(), q))
     assert ang.max() < 0.015
+
+
+def _field(draw_value, decimals, width):
+    return f"%{width}.{decimals}f" % draw_value
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(1, 4),
+            st.sampled_from([" ", "A", "x"]),
+            st.lists(
+                st.one_of(
+                    st.floats(-999.0, 999.0),
+                    st.sampled_from([0.0, -0.0, -0.001, 999.994, -999.994, 5e-3]),
+                ),
+                min_size=6,
+                max_size=6,
+            ),
+        ),
+        min_size=1,
+        max_size=40,
+    ),
+    st.sampled_from([(2, 7), (2, 8), (4, 9), (3, 6)]),
+    st.sampled_from(["\r\n", "\n"]),
+    st.booleans(),
+)
+def test_whole_text_parsers_equal_the_line_parser(records, fmt, eol, final_eol):
+    """The fixed-column and whole-text fast paths give the stations, numbers (signed zeros
+    included) and error count of the line-by-line parser, the reference: fields of random
+    widths, some touching through their sign ('12.34-100.00')."""
+    from pipeline.ingest import polhemus as P
+
+    decimals, width = fmt
+    lines = [
+        f"0{s}{e}" + "".join(_field(v, decimals, width) for v in vals) for s, e, vals in records
+    ]
+    text = eol.join(lines) + (eol if final_eol else "")
+    ref = P._parse_lines(text, "fastrak", [6], "t.txt")
+    for fast in (P._parse_fixed_width(text, 6), P._parse_records_fast(text, "fastrak", 6)):
+        if fast is None:  # a layout the fast path declines (the line parser then runs)
+            continue
+        assert fast[0] == ref[0] and fast[2] == ref[2]
+        got, want = np.asarray(fast[1]), np.asarray(ref[1], float)
+        assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
+    assert P._parse_records(text, "fastrak", [6], "t.txt")[0] == ref[0]
+
+
+def test_fixed_column_parser_declines_other_layouts():
+    from pipeline.ingest import polhemus as P
+
+    ok = "01   12.34  -5.68\r\n02   12.34  -5.68\r\n"
+    assert P._parse_fixed_width(ok, 2) is not None
+    assert P._parse_fixed_width(ok.replace("-5.68", "-5.6e"), 2) is None
+    assert P._parse_fixed_width(ok + "\r\n", 2) is None  # a blank line
+    assert P._parse_fixed_width(ok.replace("02   12.34  -5.68", "02   12.34  -5.678"), 2) is None
+    assert P._parse_fixed_width(ok.replace("02   12.34", "02  1 2.34"), 2) is None
+    assert P._parse_fixed_width("01   12.34 -15.68\r\n", 2) is not None

@@ -402,7 +402,133 @@ def _numbers(s: str, want: int, ln: int, path, what: str) -> list[float]:
     return [float(x) for x in nums]
 
 
+#: a line holding something other than whitespace (the records; blank lines are skipped)
+_NONBLANK = re.compile(r"^[^\S\n]*\S", re.M)
+_NUM_ATOMIC = "(?>" + _NUM.pattern + ")"
+#: the record header of each model: station digits, then the error-code character(s)
+_HEADER_RE = {
+    "fastrak": r"0([1-9])([^\n])",
+    "other": r"([0-9][0-9]| [0-9]|[0-9] )[A-Za-z ]([A-Za-z ])",
+}
+
+
+def _parse_records_fast(text: str, model: str, want: int):
+    """The records of a log whose every record is one line of the configured layout, parsed
+    with one regular expression over the whole text; None when any non-blank line does not
+    match it (then :func:`_parse_records` parses line by line and names the line).
+
+    A line matches when it is the model's header followed by exactly ``want`` numbers, each
+    what ``_NUM`` finds scanning from the left (an atomic group: the same split of touching
+    fields), separated and followed only by whitespace: the lines the line-by-line parser
+    accepts, with the same numbers."""
+    head = _HEADER_RE["fastrak" if model == "fastrak" else "other"]
+    line = re.compile(rf"^{head}((?:[^\S\n]*+{_NUM_ATOMIC}){{{want}}}[^\S\n]*+)$", re.M)
+    recs = line.findall(text)
+    if not recs or len(recs) != len(_NONBLANK.findall(text)):
+        return None
+    stations = [int(r[0]) for r in recs]
+    if model != "fastrak" and not all(1 <= st <= 16 for st in stations):
+        return None
+    errors = (
+        sum(1 for r in recs if r[1] not in " \t")
+        if model == "fastrak"
+        else sum(1 for r in recs if r[1] != " ")
+    )
+    nums = _NUM.findall("\n".join(r[2] for r in recs))
+    if len(nums) != want * len(recs):
+        return None
+    values = np.array(list(map(float, nums)), dtype=float).reshape(len(recs), want)
+    return stations, values, errors
+
+
+_DIGIT0, _DOT, _SPACE, _MINUS, _PLUS = (ord(c) for c in "0. -+")
+
+
+def _parse_fixed_width(text: str, want: int):
+    """FASTRAK records in fixed columns (what the tracker writes: ``Sxxx.xx`` fields), parsed
+    on a byte matrix; None unless every line has the layout of the first.
+
+    The layout is read from the first record: each of the ``want`` fields ends where its
+    number ends, its decimal point is in a fixed column. Every line must then have the same
+    length, the header ``0``, a station digit and any error-code character, and in each
+    field spaces, an optional sign, digits, the point and the same number of decimals (a
+    field after the first starts with a space or a sign, so no two numbers touch). Such a
+    line is one the line-by-line parser accepts, and its numbers are the same: a field's
+    value is its digits as an integer divided by ``10^decimals``, the correctly rounded
+    quotient of two exact doubles, which is what ``float`` gives for the decimal text."""
+    raw = text.encode("utf-8")
+    if len(raw) != len(text) or not raw:
+        return None  # not ASCII
+    if not raw.endswith(b"\n"):
+        raw += b"\n"
+    b = np.frombuffer(raw, np.uint8)
+    ends = np.flatnonzero(b == 10)
+    width = int(ends[0]) + 1
+    if len(b) % width or not (np.diff(ends) == width).all() or ends[0] != width - 1:
+        return None
+    m = b.reshape(-1, width)
+    first = raw[:width].decode("ascii").rstrip("\r\n")
+    spans = [x.span() for x in _NUM.finditer(first, 3)]
+    if len(spans) != want or any("e" in first[a:e].lower() for a, e in spans):
+        return None
+    if first[spans[-1][1] :].strip():
+        return None
+    digit = (m >= _DIGIT0) & (m <= _DIGIT0 + 9)
+    if not ((m[:, 0] == _DIGIT0) & (m[:, 1] >= _DIGIT0 + 1) & (m[:, 1] <= _DIGIT0 + 9)).all():
+        return None
+    tail = m[:, spans[-1][1] : width - 1]
+    if not ((tail == _SPACE) | (tail == 13)).all():
+        return None
+    values = np.empty((len(m), want))
+    start = 3
+    for k, (_, end) in enumerate(spans):
+        dot = first.find(".", start, end)
+        if dot < 0 or dot == end - 1:
+            return None
+        f = m[:, start:end]
+        lead = f[:, : dot - start]  # spaces, sign, integer digits
+        if not (m[:, dot] == _DOT).all() or not digit[:, dot + 1 : end].all():
+            return None
+        if not digit[:, dot - 1].all():
+            return None
+        nonspace = lead != _SPACE
+        # spaces only before the first other character, then a sign or digits
+        if lead.shape[1] > 1 and not (np.diff(nonspace.view(np.int8), axis=1) >= 0).all():
+            return None
+        sign = (lead == _MINUS) | (lead == _PLUS)
+        ok = digit[:, start:dot] | ~nonspace | sign
+        if not ok.all():
+            return None
+        # a sign only right before the first digit, at most one
+        if (sign[:, 1:] & nonspace[:, :-1]).any():
+            return None
+        if k > 0 and digit[:, start].any():
+            return None  # would touch the previous number
+        dig = np.where(digit[:, start:end], m[:, start:end] - _DIGIT0, 0).astype(np.int64)
+        dig = np.delete(dig, dot - start, axis=1)
+        if dig.shape[1] > 15:
+            return None
+        weights = 10 ** np.arange(dig.shape[1] - 1, -1, -1, dtype=np.int64)
+        mag = (dig @ weights).astype(float) / float(10 ** (end - dot - 1))
+        values[:, k] = np.where(sign.any(axis=1) & (lead == _MINUS).any(axis=1), -mag, mag)
+        start = end
+    stations = (m[:, 1] - _DIGIT0).astype(int).tolist()
+    errors = int((~np.isin(m[:, 2], [_SPACE, 9])).sum())
+    return stations, values, errors
+
+
 def _parse_records(text: str, model: str, segments: list[int], path):
+    if len(segments) == 1 and segments[0] > 0:
+        fast = _parse_fixed_width(text, segments[0]) if model == "fastrak" else None
+        if fast is None:
+            fast = _parse_records_fast(text, model, segments[0])
+        if fast is not None:
+            return fast
+    return _parse_lines(text, model, segments, path)
+
+
+def _parse_lines(text: str, model: str, segments: list[int], path):
+    """Records line by line: any layout, and the error names the offending line."""
     stations, values, errors = [], [], 0
     lines = [(i + 1, s.rstrip("\r")) for i, s in enumerate(text.split("\n"))]
     lines = [(i, s) for i, s in lines if s.strip()]
