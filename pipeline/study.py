@@ -376,9 +376,11 @@ def match_files(study: Study, check: bool = True, problems: list | None = None) 
                         )
                     )
     have = {tuple(sorted(r.fields.items())) for r in matched}
+    have_sets = [set(h) for h in have]
     for cell in expected_cells(study):
         key = tuple(sorted(cell.items()))
-        if not any(set(key) <= set(h) for h in have):
+        # a file with exactly the cell's fields, else one with more fields than the cell
+        if key not in have and not any(set(key) <= h for h in have_sets):
             desc = ", ".join(f"{k}={v}" for k, v in cell.items())
             fail(
                 StudyError(

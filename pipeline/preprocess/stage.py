@@ -425,6 +425,7 @@ def preprocess_study(study: Study | str, overrides: dict | None = None) -> dict:
         if src_t.exists()
         else pd.DataFrame({"trial": samples["trial"].unique()})
     )
+    trials_tab.attrs.clear()  # likewise (the output has its own provenance)
     sensor_code, sensors = _str_codes(samples["sensor"])
     sensor = p["sensor"] or ("head" if "head" in sensors else sensors[0])
     if sensor not in sensors:
