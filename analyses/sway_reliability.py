@@ -25,7 +25,7 @@ import pandas as pd
 from pipeline.contract import Param
 from pipeline.errors import InputError
 from pipeline.results import AnalysisResult
-from pipeline.stats.reliability import equivalence, reliability, reliability_tests
+from pipeline.stats.reliability import equivalence, reliabilities, reliability_tests
 
 from . import _posture as P
 from . import _sway_measures as M
@@ -117,12 +117,14 @@ def run(study, params: dict, inputs) -> AnalysisResult:
         key = key if isinstance(key, tuple) else (key,)
         cell = ", ".join(f"{f}={v}" for f, v in zip(cells_by, key)) or "all"
         tag = "_".join(str(v) for v in key)
+        # every measure of the cell in one pass (the values of reliability(), bit for bit)
+        try:
+            rels = reliabilities(g, [c for c in cols if g[c].notna().sum() >= 4], subj, rep)
+        except InputError:
+            rels = {}
         for c in cols:
-            if g[c].notna().sum() < 4:
-                continue
-            try:
-                rel = reliability(g, c, subj, rep)
-            except InputError:
+            rel = rels.get(c)
+            if rel is None:
                 continue
             for r in rel["icc"].itertuples():
                 rows.append(

@@ -12,6 +12,7 @@ from pipeline.errors import InputError
 from pipeline.stats.reliability import (
     anova_mean_squares,
     equivalence,
+    reliabilities,
     reliability,
     reliability_tests,
 )
@@ -133,3 +134,46 @@ def test_intervals_agree_with_pingouins_rounded_ones():
         assert r.icc == pytest.approx(float(row["ICC"]))
         assert r.ci_low == pytest.approx(float(row[ci][0]), abs=0.005)
         assert r.ci_high == pytest.approx(float(row[ci][1]), abs=0.005)
+
+
+def _same_result(a: dict, b: dict) -> None:
+    assert set(a) == set(b)
+    for key, va in a.items():
+        if isinstance(va, pd.DataFrame):
+            pd.testing.assert_frame_equal(va, b[key], check_exact=True)
+        else:
+            assert va == b[key] or (va != va and b[key] != b[key]), key
+
+
+def test_reliabilities_equal_reliability_bit_for_bit():
+    """One pass over many measures gives what reliability() (pingouin's intraclass_corr)
+    gives for each, exactly: subjects whose text order is not their number order, repeated
+    trials averaged, ties, a large offset, skewed values, a measure missing for one subject
+    (its own complete subjects), one refused (too few values) and one with a NaN-only cell."""
+    rng = np.random.default_rng(3)
+    for n, k, reps in ((12, 2, 1), (11, 3, 2), (5, 4, 1), (4, 2, 1)):
+        subj = [f"sub-{i + 1}" for i in range(n)]
+        d = pd.DataFrame(
+            [(s, f"r{r + 1}") for s in subj for r in range(k) for _ in range(reps)],
+            columns=["subject", "repetition"],
+        )
+        level = rng.normal(size=n)[pd.factorize(d["subject"])[0]]
+        dvs = []
+        for j in range(6):
+            v = level * rng.uniform(0.2, 3) + rng.normal(size=len(d)) * rng.uniform(0.05, 2)
+            v = [v, np.round(v * 2) / 2, v * 1e-3 + 500.0, np.exp(v), v, v][j]
+            if j == 4:
+                v[d["subject"].to_numpy() == subj[-1]] = np.nan  # one subject missing
+            if j == 5:
+                v[(d["subject"].to_numpy() != subj[0])] = np.nan  # one subject only: refused
+            d[f"m{j}"] = v
+            dvs.append(f"m{j}")
+        got = reliabilities(d, dvs)
+        for dv in dvs:
+            try:
+                ref = reliability(d, dv)  # pingouin's intraclass_corr, one call
+            except InputError:
+                assert dv not in got
+                continue
+            _same_result(ref, got[dv])
+        assert "m5" not in got and "m0" in got

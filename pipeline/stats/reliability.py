@@ -17,7 +17,9 @@ trials of one subject in one repetition are averaged first), with mean squares f
 
 the ICCs, F tests and p values by ``pingouin.intraclass_corr``, each with its 95 % confidence
 interval from the F distribution (McGraw & Wong 1996; pingouin's own are rounded to two
-decimals, these are not). ICC(2,1) counts a systematic
+decimals, these are not); :func:`reliabilities` gives the same values, bit for bit, for
+many measures in one pass (pingouin's arithmetic applied to all their columns at once).
+ICC(2,1) counts a systematic
 change between repetitions (learning, fatigue) against reliability, ICC(3,1) does not; the
 difference between them is that change.
 
@@ -61,7 +63,14 @@ from ..errors import InputError
 from .apa import format_number, format_p
 from .result import TestResult
 
-__all__ = ["anova_mean_squares", "reliability", "reliability_tests", "equivalence", "icc_label"]
+__all__ = [
+    "anova_mean_squares",
+    "reliability",
+    "reliabilities",
+    "reliability_tests",
+    "equivalence",
+    "icc_label",
+]
 
 _FORMS = {"ICC2": "ICC(2,1)", "ICC3": "ICC(3,1)", "ICC3k": "ICC(3,k)"}
 
@@ -202,6 +211,124 @@ def reliability(
             "p": float(r["pval"]),
             "label": icc_label(float(r["ICC"])),
         }
+    ci = _intervals(ms, {lb: v["icc"] for lb, v in rows.items()}, float(ci_level))
+    for lb, (lo, hi) in ci.items():
+        rows[lb]["ci_low"], rows[lb]["ci_high"] = float(lo), float(hi)
+    cols = ["form", "icc", "ci_low", "ci_high", "F", "df1", "df2", "p", "label"]
+    sem = math.sqrt(max(ms["ms_error"], 0.0))
+    return {
+        "icc": pd.DataFrame(list(rows.values()))[cols],
+        "sem": sem,
+        "mdc95": 1.96 * math.sqrt(2) * sem,
+        "n": int(n),
+        "k": int(k),
+        "n_dropped": int(dropped),
+        "mean_squares": ms,
+        "dv": dv,
+        "ci_level": float(ci_level),
+    }
+
+
+def reliabilities(
+    data: pd.DataFrame,
+    dvs,
+    subject: str = "subject",
+    repetition: str = "repetition",
+    ci_level: float = 0.95,
+) -> dict:
+    """:func:`reliability` of each measure in ``dvs``: ``{dv: result}`` with the values
+    :func:`reliability` gives, bit for bit, for every measure it accepts (a measure it
+    refuses with an :class:`InputError` is left out).
+
+    The measures whose complete subjects are the same share one pass: their ICCs, F and p
+    are computed as ``pingouin.intraclass_corr`` computes them (its balanced two-way ANOVA:
+    the data in its long order, subjects then repetitions sorted as text, the grand mean
+    and total sum of squares as numpy sums, the subject and repetition means by one pandas
+    group mean, the mean squares, ICC(A,1), ICC(C,1), ICC(C,k) and the F test), each
+    operation applied to all the measures' columns at once, so that one pandas call serves
+    every measure instead of one ``intraclass_corr`` call each. A measure with fewer than 5
+    values or a non-finite one goes through :func:`reliability` itself (tests compare every
+    value with pingouin's)."""
+    from scipy.stats import f as f_dist
+
+    if not 0 < float(ci_level) < 1:
+        raise InputError(f"ci_level must be in (0, 1), got {ci_level!r}", key="ci_level")
+    dvs = list(dict.fromkeys(dvs))
+    if not dvs:
+        return {}
+    for c in (subject, repetition, *dvs):
+        if c not in data.columns:
+            raise InputError(
+                f"column {c!r} not in data; columns are {', '.join(map(str, data.columns))}", key=c
+            )
+    means = data.groupby([subject, repetition], observed=True)[dvs].mean()
+    out: dict = {}
+    batches: dict = {}
+    for dv in dvs:
+        full = means[dv].unstack(repetition)
+        w = full.dropna()
+        n, k = w.shape
+        x = w.to_numpy(dtype=float)
+        if n < 2 or k < 2 or n * k < 5 or not np.isfinite(x).all():
+            try:
+                out[dv] = reliability(data, dv, subject, repetition, ci_level)
+            except InputError:
+                pass
+            continue
+        key = (tuple(w.index), tuple(w.columns))
+        batches.setdefault(key, []).append((dv, w, len(full) - len(w)))
+    for (rows, cols), items in batches.items():
+        # pingouin's long order: repetitions (as text, sorted) outer, subjects (sorted) inner
+        r_order = np.argsort(np.asarray([str(v) for v in rows]), kind="stable")
+        c_order = np.argsort(np.asarray([str(v) for v in cols]), kind="stable")
+        n, k = len(rows), len(cols)
+        vals = np.stack([w.to_numpy(dtype=float)[r_order][:, c_order] for _, w, _ in items])
+        long = np.ascontiguousarray(vals.transpose(0, 2, 1).reshape(len(items), n * k))
+        subj = np.tile(np.arange(n), k)
+        reps = np.repeat(np.arange(k), n)
+        mu = long.sum(axis=1) / (n * k)
+        ss_tot = ((long - mu[:, None]) ** 2).sum(axis=1)
+        ss_resid = ((long - long) ** 2).sum(axis=1)  # one value per cell: its own mean
+        frame = pd.DataFrame(long.T)
+        ss = []
+        for lab in (subj, reps):
+            grp = frame.groupby(lab)
+            gm = grp.mean().to_numpy()  # (levels, measures)
+            cnt = grp.size().to_numpy()
+            ss.append(np.ascontiguousarray(((gm - mu) ** 2 * cnt[:, None]).T).sum(axis=1))
+        ss_int = ss_tot - (ss_resid + (ss[0] + ss[1]))
+        msb = ss[0] / (n - 1)
+        msj = ss[1] / (k - 1)
+        mse = ss_int / ((n - 1) * (k - 1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            icc2 = (msb - mse) / (msb + (k - 1) * mse + k * (msj - mse) / n)
+            icc3 = (msb - mse) / (msb + (k - 1) * mse)
+            icc3k = (msb - mse) / msb
+            f2k = msb / mse
+        df1, df2 = n - 1, (n - 1) * (k - 1)
+        p2k = f_dist.sf(f2k, df1, df2)
+        for j, (dv, w, dropped) in enumerate(items):
+            forms = {"ICC(2,1)": icc2[j], "ICC(3,1)": icc3[j], "ICC(3,k)": icc3k[j]}
+            out[dv] = _result(dv, w, dropped, forms, f2k[j], df1, df2, p2k[j], ci_level)
+    return {dv: out[dv] for dv in dvs if dv in out}
+
+
+def _result(dv, w, dropped, forms, F, df1, df2, p, ci_level) -> dict:
+    """The result dict of :func:`reliability` from the ICCs and the F test."""
+    n, k = w.shape
+    ms = anova_mean_squares(w)
+    rows = {
+        label: {
+            "form": label,
+            "icc": float(v),
+            "F": float(F),
+            "df1": float(df1),
+            "df2": float(df2),
+            "p": float(p),
+            "label": icc_label(float(v)),
+        }
+        for label, v in forms.items()
+    }
     ci = _intervals(ms, {lb: v["icc"] for lb, v in rows.items()}, float(ci_level))
     for lb, (lo, hi) in ci.items():
         rows[lb]["ci_low"], rows[lb]["ci_high"] = float(lo), float(hi)
