@@ -7,6 +7,9 @@ then the ``[[analysis]]`` table (:func:`pipeline.contract.resolve`).
 
 from __future__ import annotations
 
+import contextlib
+from concurrent.futures import ThreadPoolExecutor
+
 import pandas as pd
 
 from pipeline import paths
@@ -116,6 +119,27 @@ def write_iterations(
     )
     write_parquet(res.iterations(), path, prov)
     return str(path)
+
+
+@contextlib.contextmanager
+def iterations_written(
+    study: str, analysis: str, res: MonteCarloResult, grid: MonteCarloGrid, keep: bool = True
+):
+    """:func:`write_iterations` in a thread while the block runs (the figures): pyarrow
+    encodes and compresses without the interpreter lock, so the table is written beside the
+    drawing. The write is waited for when the block ends, also when it raises, and its error,
+    if any, raised then (the file is written atomically either way)."""
+    if not keep:
+        yield
+        return
+    with ThreadPoolExecutor(1) as ex:
+        fut = ex.submit(write_iterations, study, analysis, res, grid, keep)
+        try:
+            yield
+        finally:
+            exc = fut.exception()  # waits
+        if exc is not None:
+            raise exc
 
 
 def write_table(study: str, name: str, df: pd.DataFrame) -> str:

@@ -284,11 +284,17 @@ def run(study, params: dict, inputs) -> AnalysisResult:
         zs = list(ex.map(one, jobs))
         iqr_line = list(ex.map(one_iqr, dists))
     boot = np.random.SeedSequence([int(params["seed"]), 65])
-    rows = []
-    for (li, d), (zm, zf), child in zip(jobs, zs, boot.spawn(len(jobs))):
-        g = lines[li]
-        im, if_ = float(_iqr(zm)), float(_iqr(zf))
+
+    def iqrs_and_ci(args):  # each job has its own child seed: the same numbers on any thread
+        (zm, zf), child = args
         lo, hi = ratio_ci(zm, zf, int(params["n_boot"]), child)
+        return float(_iqr(zm)), float(_iqr(zf)), lo, hi
+
+    with ThreadPoolExecutor(2) as ex:  # the draws and sorts release the GIL
+        cis = list(ex.map(iqrs_and_ci, zip(zs, boot.spawn(len(jobs)))))
+    rows = []
+    for (li, d), (im, if_, lo, hi) in zip(jobs, cis):
+        g = lines[li]
         r = im / if_ if if_ > 0 else math.nan
         rows.append(
             {

@@ -38,7 +38,12 @@ from pipeline.calibration.montecarlo import PAPER_V_DEPTHS_M, MonteCarloGrid, ru
 from pipeline.results import AnalysisResult
 
 from . import _montecarlo as M
-from ._montecarlo import grid_from_study, mc_provenance_inputs, write_iterations, write_table
+from ._montecarlo import (
+    grid_from_study,
+    iterations_written,
+    mc_provenance_inputs,
+    write_table,
+)
 
 NAME = "dlt_sensitivity"
 INPUTS: list[str] = []
@@ -83,62 +88,63 @@ def run(study, params: dict, inputs) -> AnalysisResult:
         if (rq.n_points <= 9).any():
             est["variance_noise_linearity_r2_min_n9"] = float(rq[rq.n_points <= 9]["r2"].min())
     prov_inputs = mc_provenance_inputs()
-    write_iterations(study.name, NAME, res, grid, keep=params["store_iterations"])
-    figures = []
-    tables = []
-    tab = summary[
-        (summary.decomposition == "rq")
-        & summary.parameter.isin(["eyepoint_x_mm", "eyepoint_y_mm", "eyepoint_z_mm"])
-    ]
-    wide = tab.pivot_table(
-        index=["parameter", "n_points", "depth_range_m"], columns="noise_range_px", values="iqr"
-    ).reset_index()
-    wide.columns = [c if isinstance(c, str) else f"iqr_mm_noise{c:g}px" for c in wide.columns]
-    tables.append(write_table(study.name, "eyepoint_iqr_mm", wide))
-    tables.append(write_table(study.name, "variance_noise_fits", fits))
-    # thesis Table 4.4 (Kopparapu & Corke's sensitivity analysis, 32 points): spread of selected
-    # parameters at 0.05, 0.1, 0.5 and 1.0 px noise SD (noise range = 3 SD, normal model)
-    from dataclasses import replace
+    # the iterations table is written beside the figures (and waited for)
+    with iterations_written(study.name, NAME, res, grid, keep=params["store_iterations"]):
+        figures = []
+        tables = []
+        tab = summary[
+            (summary.decomposition == "rq")
+            & summary.parameter.isin(["eyepoint_x_mm", "eyepoint_y_mm", "eyepoint_z_mm"])
+        ]
+        wide = tab.pivot_table(
+            index=["parameter", "n_points", "depth_range_m"], columns="noise_range_px", values="iqr"
+        ).reset_index()
+        wide.columns = [c if isinstance(c, str) else f"iqr_mm_noise{c:g}px" for c in wide.columns]
+        tables.append(write_table(study.name, "eyepoint_iqr_mm", wide))
+        tables.append(write_table(study.name, "variance_noise_fits", fits))
+        # thesis Table 4.4 (Kopparapu & Corke's sensitivity analysis, 32 points): spread of selected
+        # parameters at 0.05, 0.1, 0.5 and 1.0 px noise SD (noise range = 3 SD, normal model)
+        from dataclasses import replace
 
-    t44 = replace(
-        grid,
-        points=(32,),
-        depths_m=(1.0,),
-        noise_px=(0.15, 0.3, 1.5, 3.0),
-        patterns=("Random",),
-        noise_models=("normal",),
-        cant_deg=(0.0,),
-        image_rotation_deg=(0.0,),
-        condition_numbers=False,
-        remedy=False,
-    )
-    s44 = run_montecarlo(t44, show_progress=False).summary()
-    s44 = s44[
-        (s44.decomposition == "rq")
-        & s44.parameter.isin(
-            [
-                "cx_px",
-                "cy_px",
-                "eyepoint_x_mm",
-                "eyepoint_y_mm",
-                "eyepoint_z_mm",
-                "rx_deg",
-                "ry_deg",
-                "rz_deg",
-            ]
+        t44 = replace(
+            grid,
+            points=(32,),
+            depths_m=(1.0,),
+            noise_px=(0.15, 0.3, 1.5, 3.0),
+            patterns=("Random",),
+            noise_models=("normal",),
+            cant_deg=(0.0,),
+            image_rotation_deg=(0.0,),
+            condition_numbers=False,
+            remedy=False,
         )
-    ]
-    t = s44.pivot_table(index="parameter", columns="noise_sd_px", values=["sd", "variance"])
-    t.columns = [f"{a}_noise_sd{b:g}px" for a, b in t.columns]
-    tables.append(write_table(study.name, "table4_4_equivalent", t.reset_index()))
-    cx = s44[s44.parameter == "cx_px"].sort_values("noise_sd_px")["sd"].to_numpy()
-    est["table4_4_cx_sd_ratio_noise1_vs_0.05px"] = float(cx[-1] / cx[0])
-    from pipeline.report.figures_montecarlo import fig_eyepoint_vs_noise
+        s44 = run_montecarlo(t44, show_progress=False).summary()
+        s44 = s44[
+            (s44.decomposition == "rq")
+            & s44.parameter.isin(
+                [
+                    "cx_px",
+                    "cy_px",
+                    "eyepoint_x_mm",
+                    "eyepoint_y_mm",
+                    "eyepoint_z_mm",
+                    "rx_deg",
+                    "ry_deg",
+                    "rz_deg",
+                ]
+            )
+        ]
+        t = s44.pivot_table(index="parameter", columns="noise_sd_px", values=["sd", "variance"])
+        t.columns = [f"{a}_noise_sd{b:g}px" for a, b in t.columns]
+        tables.append(write_table(study.name, "table4_4_equivalent", t.reset_index()))
+        cx = s44[s44.parameter == "cx_px"].sort_values("noise_sd_px")["sd"].to_numpy()
+        est["table4_4_cx_sd_ratio_noise1_vs_0.05px"] = float(cx[-1] / cx[0])
+        from pipeline.report.figures_montecarlo import fig_eyepoint_vs_noise
 
-    if 20 in grid.points:
-        figures += fig_eyepoint_vs_noise(
-            study.name, res, n_points=20, name="fig6_12_eyepoint_vs_noise_n20"
-        )
+        if 20 in grid.points:
+            figures += fig_eyepoint_vs_noise(
+                study.name, res, n_points=20, name="fig6_12_eyepoint_vs_noise_n20"
+            )
     return AnalysisResult(
         analysis=NAME,
         study=study.name,

@@ -32,7 +32,7 @@ from pipeline.report.figures_montecarlo import fig_misfit_bias
 from pipeline.results import AnalysisResult
 
 from . import _montecarlo as M
-from ._montecarlo import grid_from_study, mc_provenance_inputs, write_iterations
+from ._montecarlo import grid_from_study, iterations_written, mc_provenance_inputs
 
 NAME = "pinhole_misfit"
 INPUTS: list[str] = []
@@ -85,31 +85,34 @@ def run(study, params: dict, inputs) -> AnalysisResult:
                             f"noise{nl:g}px"
                         )
                         est[key] = float(q["bias"].iloc[0])
-    write_iterations(study.name, NAME, res, grid, keep=params["store_iterations"])
-    # the bias per condition is in the tidy table (columns nominal, mean, bias, sd, iqr),
-    # which the report writes as tables/pinhole_misfit.csv: no second copy of its columns
-    figs = []
-    figs += fig_misfit_bias(
-        study.name,
-        s,
-        "pinhole_misfit_cant",
-        "cant_deg",
-        caption=(
-            "Bias (mean estimate minus nominal pinhole value) of the eyepoint along the line of "
-            "sight, the horizontal principal point and the yaw angle against the cant angle of the "
-            "display surface, per decomposition (with and without cancelling a separately "
-            f"estimated display homography) and noise range; {grid.iterations} calibrations with "
-            f"{grid.points[0]} points over {grid.depths_m[0]:g} m per condition."
-        ),
-    )
-    figs += fig_misfit_bias(
-        study.name,
-        s,
-        "pinhole_misfit_rotation",
-        "image_rotation_deg",
-        parameters=("eyepoint_z_mm", "cy_px", "rz_deg"),
-        caption=("Bias against the in-plane rotation of the pixel grid, as for the cant angle."),
-    )
+    # the iterations table is written beside the figures (and waited for)
+    with iterations_written(study.name, NAME, res, grid, keep=params["store_iterations"]):
+        # the bias per condition is in the tidy table (columns nominal, mean, bias, sd, iqr),
+        # which the report writes as tables/pinhole_misfit.csv: no second copy of its columns
+        figs = []
+        figs += fig_misfit_bias(
+            study.name,
+            s,
+            "pinhole_misfit_cant",
+            "cant_deg",
+            caption=(
+                "Bias (mean estimate minus nominal pinhole value) of the eyepoint along the line of "
+                "sight, the horizontal principal point and the yaw angle against the cant angle of the "
+                "display surface, per decomposition (with and without cancelling a separately "
+                f"estimated display homography) and noise range; {grid.iterations} calibrations with "
+                f"{grid.points[0]} points over {grid.depths_m[0]:g} m per condition."
+            ),
+        )
+        figs += fig_misfit_bias(
+            study.name,
+            s,
+            "pinhole_misfit_rotation",
+            "image_rotation_deg",
+            parameters=("eyepoint_z_mm", "cy_px", "rz_deg"),
+            caption=(
+                "Bias against the in-plane rotation of the pixel grid, as for the cant angle."
+            ),
+        )
     return AnalysisResult(
         analysis=NAME,
         study=study.name,

@@ -22,6 +22,8 @@ smallest number of points whose eyepoint-z variance is within a factor
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pandas as pd
 
@@ -38,7 +40,7 @@ from pipeline.results import AnalysisResult, TestResult
 from pipeline.stats.apa import apa_chi2
 
 from . import _montecarlo as M
-from ._montecarlo import grid_from_study, write_iterations
+from ._montecarlo import grid_from_study, iterations_written
 
 NAME = "spaam_patterns"
 INPUTS = ["raw"]
@@ -180,87 +182,103 @@ def run(study, params: dict, inputs) -> AnalysisResult:
     figures: list = []
     est: dict = {}
     tests: list = []
-    ses = session_part(study, figures, est, tests, inputs)
     grid = grid_from_study(study, M.grid_params(params), DEFAULTS)
-    res = run_montecarlo(grid, scheduler=params["scheduler"], workers=params["workers"])
-    s = res.summary()
-    write_iterations(study.name, NAME, res, grid, keep=params["store_iterations"])
-    pts = sorted(grid.points)
-    nmid = 25 if 25 in pts else pts[len(pts) // 2]
-    noises = sorted(grid.noise_px)
-    nz = 3.0 if 3.0 in noises else noises[len(noises) // 2]
-    cond = s[s.parameter == "condition_number"]
-    ez = s[(s.parameter == "eyepoint_z_mm") & (s.decomposition == "rq")]
-    factor = float(params["convergence_factor"])
-    for p in grid.patterns:
-        c = cond[(cond.pattern == p) & (cond.n_points == nmid)].sort_values("noise_range_px")
-        if len(c):
-            est[f"condition_number_median_{p.lower()}_n{nmid}_noise0px"] = float(
-                c["median"].iloc[0]
-            )
-            est[f"condition_number_median_{p.lower()}_n{nmid}_noise{noises[-1]:g}px"] = float(
-                c["median"].iloc[-1]
-            )
-        e = ez[(ez.pattern == p) & np.isclose(ez.noise_range_px, nz)].set_index("n_points")
-        if len(e):
-            est[f"eyepoint_z_variance_mm2_{p.lower()}_n{nmid}_noise{nz:g}px"] = (
-                float(e.loc[nmid, "variance"]) if nmid in e.index else float("nan")
-            )
-            v = e["variance"].sort_index()
-            conv = [n for n in v.index if v[n] <= factor * v.iloc[-1]]
-            est[f"convergence_points_{p.lower()}_noise{nz:g}px"] = (
-                float(conv[0]) if conv else float("nan")
-            )
-            if 16 in v.index and 25 in v.index:
-                est[f"eyepoint_z_variance_ratio_16_vs_25_{p.lower()}_noise{nz:g}px"] = float(
-                    v[16] / v[25]
-                )
-    # does noise lower the condition number? share of (pattern, points) series whose median
-    # at the largest noise is below the noise-free one
-    low = []
-    for _, c in cond.groupby(["pattern", "n_points"]):
-        c = c.sort_values("noise_range_px")
-        low.append(float(c["median"].iloc[-1] < c["median"].iloc[0]))
-    est["condition_number_lowered_by_noise_share"] = float(np.mean(low)) if low else float("nan")
-    # the Monte Carlo summary and the sessions are the two parts of the tidy table (column
-    # ``part``), which the report writes as tables/spaam_patterns.csv: no second copy of either
-    figures += fig_pattern_eyepoints(
-        study.name, res, nmid, nz, grid.depths_m[0], "fig6_14_montecarlo_eyepoints"
-    )
-    cf = res.cell_frame()
-    sel = cf[(cf.n_points == nmid) & np.isclose(cf.noise_range_px, nz)]
-    from pipeline.calibration.montecarlo import PARAMETERS
-
-    rows = []
-    for i, c in sel.iterrows():
-        v = res.values[i, 0]
-        rows.append(
-            pd.DataFrame(
-                {
-                    "pattern": c.pattern,
-                    **{p: v[:, j] for j, p in enumerate(PARAMETERS) if p.startswith("eyepoint")},
-                }
-            )
+    # the Monte Carlo part (numpy, which leaves the interpreter lock) runs in a thread while
+    # the sessions are calibrated and drawn; its numbers do not depend on where it runs
+    with ThreadPoolExecutor(1) as ex:
+        mc_run = ex.submit(
+            run_montecarlo,
+            grid,
+            scheduler=params["scheduler"],
+            workers=params["workers"],
         )
-    figures += fig_pattern_boxes(
-        study.name,
-        pd.concat(rows),
-        "fig6_15_montecarlo_boxes",
-        caption=(
-            f"Fig. 6.15 equivalent (simulation): eyepoint error per "
-            f"pattern, {nmid} points, {nz:g} px noise range, "
-            f"{grid.iterations} calibrations each."
-        ),
-    )
-    if {9, 64} <= set(pts):
-        figures += fig_parallel_coordinates(study.name, s, "fig6_16_parallel_coordinates")
-    figures += fig_relative_improvement(
-        study.name,
-        s,
-        "fig6_17_relative_improvement",
-        noise_levels=tuple(x for x in (3.0, 5.0) if x in noises) or (noises[-1],),
-    )
-    figures += fig_condition_number(study.name, s, "condition_number_by_pattern", n_points=nmid)
+        try:
+            ses = session_part(study, figures, est, tests, inputs)
+        finally:
+            res = mc_run.result()
+    s = res.summary()
+    # the iterations table is written beside the figures (and waited for)
+    with iterations_written(study.name, NAME, res, grid, keep=params["store_iterations"]):
+        pts = sorted(grid.points)
+        nmid = 25 if 25 in pts else pts[len(pts) // 2]
+        noises = sorted(grid.noise_px)
+        nz = 3.0 if 3.0 in noises else noises[len(noises) // 2]
+        cond = s[s.parameter == "condition_number"]
+        ez = s[(s.parameter == "eyepoint_z_mm") & (s.decomposition == "rq")]
+        factor = float(params["convergence_factor"])
+        for p in grid.patterns:
+            c = cond[(cond.pattern == p) & (cond.n_points == nmid)].sort_values("noise_range_px")
+            if len(c):
+                est[f"condition_number_median_{p.lower()}_n{nmid}_noise0px"] = float(
+                    c["median"].iloc[0]
+                )
+                est[f"condition_number_median_{p.lower()}_n{nmid}_noise{noises[-1]:g}px"] = float(
+                    c["median"].iloc[-1]
+                )
+            e = ez[(ez.pattern == p) & np.isclose(ez.noise_range_px, nz)].set_index("n_points")
+            if len(e):
+                est[f"eyepoint_z_variance_mm2_{p.lower()}_n{nmid}_noise{nz:g}px"] = (
+                    float(e.loc[nmid, "variance"]) if nmid in e.index else float("nan")
+                )
+                v = e["variance"].sort_index()
+                conv = [n for n in v.index if v[n] <= factor * v.iloc[-1]]
+                est[f"convergence_points_{p.lower()}_noise{nz:g}px"] = (
+                    float(conv[0]) if conv else float("nan")
+                )
+                if 16 in v.index and 25 in v.index:
+                    est[f"eyepoint_z_variance_ratio_16_vs_25_{p.lower()}_noise{nz:g}px"] = float(
+                        v[16] / v[25]
+                    )
+        # does noise lower the condition number? share of (pattern, points) series whose median
+        # at the largest noise is below the noise-free one
+        low = []
+        for _, c in cond.groupby(["pattern", "n_points"]):
+            c = c.sort_values("noise_range_px")
+            low.append(float(c["median"].iloc[-1] < c["median"].iloc[0]))
+        est["condition_number_lowered_by_noise_share"] = (
+            float(np.mean(low)) if low else float("nan")
+        )
+        # the Monte Carlo summary and the sessions are the two parts of the tidy table (column
+        # ``part``), which the report writes as tables/spaam_patterns.csv: no second copy of either
+        figures += fig_pattern_eyepoints(
+            study.name, res, nmid, nz, grid.depths_m[0], "fig6_14_montecarlo_eyepoints"
+        )
+        cf = res.cell_frame()
+        sel = cf[(cf.n_points == nmid) & np.isclose(cf.noise_range_px, nz)]
+        from pipeline.calibration.montecarlo import PARAMETERS
+
+        rows = []
+        for i, c in sel.iterrows():
+            v = res.values[i, 0]
+            rows.append(
+                pd.DataFrame(
+                    {
+                        "pattern": c.pattern,
+                        **{
+                            p: v[:, j] for j, p in enumerate(PARAMETERS) if p.startswith("eyepoint")
+                        },
+                    }
+                )
+            )
+        figures += fig_pattern_boxes(
+            study.name,
+            pd.concat(rows),
+            "fig6_15_montecarlo_boxes",
+            caption=(
+                f"Fig. 6.15 equivalent (simulation): eyepoint error per "
+                f"pattern, {nmid} points, {nz:g} px noise range, "
+                f"{grid.iterations} calibrations each."
+            ),
+        )
+        if {9, 64} <= set(pts):
+            figures += fig_parallel_coordinates(study.name, s, "fig6_16_parallel_coordinates")
+        figures += fig_relative_improvement(
+            study.name,
+            s,
+            "fig6_17_relative_improvement",
+            noise_levels=tuple(x for x in (3.0, 5.0) if x in noises) or (noises[-1],),
+        )
+        figures += fig_condition_number(study.name, s, "condition_number_by_pattern", n_points=nmid)
     table = (
         s
         if ses is None
