@@ -49,6 +49,8 @@ class StudyRun:
     opened: dict = field(default_factory=dict)
     #: stage -> project files it wrote, root-relative
     written: dict = field(default_factory=dict)
+    #: stage -> id of the process that ran it (a worker's with ``jobs`` > 1)
+    process: dict = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- recording
@@ -162,7 +164,22 @@ def run_study(
         return out
 
 
-def _run_locked(st: Study, only, force, cache: HashCache, overrides) -> StudyRun:
+@dataclass
+class Plan:
+    """What one run of one study will do, decided under its lock before any stage runs."""
+
+    st: Study
+    stages: dict[str, Stage]
+    order: list[str]  #: the stages considered, dependencies first
+    forced: set[str]
+    states: dict[str, str]  #: stage -> state when the run started ("up to date" or why not)
+    out: StudyRun
+    why: dict[str, str] = field(default_factory=dict)  #: stage -> why it runs
+
+
+def _plan(st: Study, only, force, cache: HashCache, overrides) -> Plan:
+    """The stages of ``st`` this run considers, refused (StudyError) before anything is
+    computed when ``only`` is not an analysis of the study or a parameter is wrong."""
     from ..validate import check_parameters
 
     stages = build_stages(st, overrides, cache)
@@ -191,76 +208,146 @@ def _run_locked(st: Study, only, force, cache: HashCache, overrides) -> StudyRun
         raise StudyError(
             f"{len(problems)} problem(s) in the analysis parameters:\n  " + "\n  ".join(problems)
         )
-    out = StudyRun(st.name)
+    return Plan(st, stages, order, forced, states, StudyRun(st.name))
+
+
+def todo(plan: Plan) -> list[str]:
+    """The stages of ``plan.order`` that will run unless an earlier one fails."""
+    return [s for s in plan.order if s in plan.forced or plan.states[s] != "up to date"]
+
+
+def decide(plan: Plan, sname: str, cache: HashCache, upstream_ran: bool = False) -> str | None:
+    """Before ``sname`` runs (its dependencies have finished): "skipped", "not run: ..." or
+    None (it runs); the status is recorded. ``upstream_ran``: a stage of another study that
+    this one reads ran in this run."""
+    out, stage = plan.out, plan.stages[sname]
+    bad = [d for d in stage.deps if out.status.get(d, "").startswith(("failed", "not run"))]
+    if bad and sname != "report":
+        out.status[sname] = f"not run: {bad[0]} failed"
+        out.failures[sname] = out.status[sname]
+        return out.status[sname]
+    if (
+        sname not in plan.forced
+        and plan.states[sname] == "up to date"
+        and not upstream_ran
+        and all(v == "skipped" for v in out.status.values())
+    ):
+        # checked when the run started, under this lock, and no stage has run (or failed)
+        # since
+        out.status[sname] = "skipped"
+        return "skipped"
+    fresh, why, _ = check_stage(plan.st, stage, cache)
+    if fresh and sname not in plan.forced:
+        out.status[sname] = "skipped"
+        return "skipped"
+    plan.why[sname] = "forced" if sname in plan.forced else why
+    return None
+
+
+@dataclass
+class Outcome:
+    """What running one stage gave: its status, seconds and the project files it touched."""
+
+    status: str
+    failure: str = ""
+    seconds: float = 0.0
+    opened: list = field(default_factory=list)  #: root-relative project files read
+    written: list = field(default_factory=list)  #: root-relative project files written
+    written_abs: list = field(default_factory=list)  #: every file written (absolute)
+    hashes: dict = field(default_factory=dict)  #: hash-cache records of written files
+    process: int = field(default_factory=os.getpid)  #: the process that ran it
+
+
+def execute(st: Study, stage: Stage, cache: HashCache, failures: dict) -> Outcome:
+    """Run one stage, recording what it opens and writes, and write its manifest (a failed
+    stage writes none; a report with failures removes its old one). Never raises for the
+    stage's own errors: they are the outcome."""
+    sname = stage.name
+    t0 = time.perf_counter()
+    try:
+        with _recording() as rec, in_file(st.toml_path):
+            ret = stage.action(dict(failures))
+    except BoresightError as e:
+        log.error(f"{st.name}: {sname} failed: {e}")
+        return Outcome(f"failed: {e}", str(e))
+    except Exception as e:  # an analysis bug must not hide the other results
+        own = [
+            f
+            for f in traceback.extract_tb(e.__traceback__)
+            if Path(f.filename).is_relative_to(SRC_ROOT) and ".venv" not in Path(f.filename).parts
+        ]
+        where = f" (at {src_rel(Path(own[-1].filename))}:{own[-1].lineno})" if own else ""
+        msg = f"{type(e).__name__}: {e}{where}"
+        log.error(f"{st.name}: {sname} failed: {msg}")
+        log.debug(traceback.format_exc())
+        return Outcome(f"failed: {msg}", msg)
+    seconds = time.perf_counter() - t0
+    read = set(rec.read) | set(getattr(ret, "opened_paths", ()))
+    for p in rec.written:  # a rewritten file is hashed again
+        cache.forget(Path(p))
+    if sname != "report" or not failures:
+        write_manifest(st, stage, cache, {Path(p) for p in rec.written})
+    elif manifest_path(st.name, "report").exists():
+        manifest_path(st.name, "report").unlink()  # re-render once the failure is fixed
+    return Outcome(
+        "ran",
+        seconds=seconds,
+        opened=_project_files(read),
+        written=_project_files(rec.written),
+        written_abs=sorted(rec.written),
+    )
+
+
+def record(plan: Plan, sname: str, o: Outcome, cache: HashCache) -> None:
+    """Enter a stage's outcome into its study's run (and forget the hashes of what it
+    wrote, which a worker process may have written)."""
+    out = plan.out
+    out.status[sname] = o.status
+    out.process[sname] = o.process
+    if o.failure:
+        out.failures[sname] = o.failure
+        return
+    out.seconds[sname] = o.seconds
+    log.info(f"{plan.st.name}: {plan.stages[sname].label or sname} done in {o.seconds:.1f} s")
+    out.opened[sname] = o.opened
+    out.written[sname] = o.written
+    for p in o.written_abs:
+        cache.forget(Path(p))
+
+
+def start_line(plan: Plan, sname: str) -> str:
+    stage = plan.stages[sname]
+    return f"{plan.st.name}: {stage.label or sname} ({plan.why[sname]})"
+
+
+def summary(plan: Plan, seconds: float) -> None:
+    out = plan.out
+    ran = [s for s, v in out.status.items() if v == "ran"]
+    log.info(
+        f"{plan.st.name}: {len(ran)} stage(s) ran, "
+        f"{sum(v == 'skipped' for v in out.status.values())} up to date, "
+        f"{len(out.failures)} failed ({seconds:.1f} s)"
+    )
+
+
+def _run_locked(st: Study, only, force, cache: HashCache, overrides) -> StudyRun:
+    plan = _plan(st, only, force, cache, overrides)
     t_all = time.perf_counter()
     from ..log import progress
 
-    bar = progress(order, desc=st.name, unit="stage")
+    bar = progress(plan.order, desc=st.name, unit="stage")
     try:
         for sname in bar:
-            stage = stages[sname]
             bar.set_postfix_str(sname.replace("analysis:", ""), refresh=False)
-            bad = [d for d in stage.deps if out.status.get(d, "").startswith(("failed", "not run"))]
-            if bad and sname != "report":
-                out.status[sname] = f"not run: {bad[0]} failed"
-                out.failures[sname] = out.status[sname]
+            if decide(plan, sname, cache) is not None:
                 continue
-            if (
-                sname not in forced
-                and states[sname] == "up to date"
-                and all(v == "skipped" for v in out.status.values())
-            ):
-                # checked above, under this lock, and no stage has run (or failed) since
-                out.status[sname] = "skipped"
-                continue
-            fresh, why, _ = check_stage(st, stage, cache)
-            if fresh and sname not in forced:
-                out.status[sname] = "skipped"
-                continue
-            log.info(f"{st.name}: {stage.label or sname} ({'forced' if sname in forced else why})")
-            t0 = time.perf_counter()
-            try:
-                with _recording() as rec, in_file(st.toml_path):
-                    ret = stage.action(dict(out.failures))
-            except BoresightError as e:
-                out.status[sname] = f"failed: {e}"
-                out.failures[sname] = str(e)
-                log.error(f"{st.name}: {sname} failed: {e}")
-                continue
-            except Exception as e:  # an analysis bug must not hide the other results
-                own = [
-                    f
-                    for f in traceback.extract_tb(e.__traceback__)
-                    if Path(f.filename).is_relative_to(SRC_ROOT)
-                    and ".venv" not in Path(f.filename).parts
-                ]
-                where = f" (at {src_rel(Path(own[-1].filename))}:{own[-1].lineno})" if own else ""
-                msg = f"{type(e).__name__}: {e}{where}"
-                out.status[sname] = f"failed: {msg}"
-                out.failures[sname] = msg
-                log.error(f"{st.name}: {sname} failed: {msg}")
-                log.debug(traceback.format_exc())
-                continue
-            out.seconds[sname] = time.perf_counter() - t0
-            out.status[sname] = "ran"
-            read = set(rec.read) | set(getattr(ret, "opened_paths", ()))
-            out.opened[sname] = _project_files(read)
-            out.written[sname] = _project_files(rec.written)
-            for p in rec.written:  # a rewritten file is hashed again
-                cache.forget(Path(p))
-            if sname != "report" or not out.failures:
-                write_manifest(st, stage, cache, {Path(p) for p in rec.written})
-            elif manifest_path(st.name, "report").exists():
-                manifest_path(st.name, "report").unlink()  # re-render once the failure is fixed
+            log.info(start_line(plan, sname))
+            o = execute(st, plan.stages[sname], cache, dict(plan.out.failures))
+            record(plan, sname, o, cache)
     finally:
         bar.close()
-    ran = [s for s, v in out.status.items() if v == "ran"]
-    log.info(
-        f"{st.name}: {len(ran)} stage(s) ran, "
-        f"{sum(v == 'skipped' for v in out.status.values())} up to date, "
-        f"{len(out.failures)} failed ({time.perf_counter() - t_all:.1f} s)"
-    )
-    return out
+    summary(plan, time.perf_counter() - t_all)
+    return plan.out
 
 
 def _project_files(files) -> list[str]:
@@ -282,29 +369,35 @@ def run_all(
     force: bool = False,
     overrides: dict | None = None,
     wait: bool = False,
+    jobs: int = 1,
 ) -> list[StudyRun]:
     """Run several studies (default: all), write reports/index.html, raise RunError at the end
-    if any stage failed."""
+    if any stage failed. With ``jobs`` > 1 the stages of all the studies are run up to
+    ``jobs`` at once in worker processes (:mod:`pipeline.run.parallel`); the results are the
+    same."""
     names = study_order(all_studies() if names is None else names)
     cache = HashCache()
-    runs = []
+    runs: list[StudyRun] = []
     ran = False  # a study got past its checks (otherwise nothing is saved: see run_study)
     try:
-        for n in names:
-            try:
-                runs.append(
-                    run_study(
-                        n, only=only, force=force, cache=cache, overrides=overrides, wait=wait
+        if jobs > 1:
+            runs, ran = _run_together(names, only, force, overrides, wait, cache, jobs)
+        else:
+            for n in names:
+                try:
+                    runs.append(
+                        run_study(
+                            n, only=only, force=force, cache=cache, overrides=overrides, wait=wait
+                        )
                     )
-                )
-                ran = True
-            except BoresightError as e:
-                if len(names) == 1:
-                    raise
-                log.error(f"{n}: {e}")
-                r = StudyRun(n)
-                r.failures["study"] = str(e)
-                runs.append(r)
+                    ran = True
+                except BoresightError as e:
+                    if len(names) == 1:
+                        raise
+                    log.error(f"{n}: {e}")
+                    r = StudyRun(n)
+                    r.failures["study"] = str(e)
+                    runs.append(r)
         from ..report.html import render_index
 
         render_index()
@@ -320,3 +413,31 @@ def run_all(
         err.runs = runs
         raise err
     return runs
+
+
+def _run_together(names, only, force, overrides, wait, cache: HashCache, jobs: int):
+    """The studies' locks are taken in ``names`` order (two runs of ``--all --wait`` cannot
+    wait for each other) and held until every stage has finished."""
+    from .parallel import run_plans
+
+    runs: list[StudyRun] = []
+    plans: list[Plan] = []
+    with contextlib.ExitStack() as locks:
+        for n in names:
+            try:
+                st = load_study(n)
+                locks.enter_context(study_lock(st.name, wait=wait))
+                clean_temp(st.name)
+                plan = _plan(st, only, force, cache, overrides)
+            except BoresightError as e:
+                if len(names) == 1:
+                    raise
+                log.error(f"{n}: {e}")
+                r = StudyRun(n)
+                r.failures["study"] = str(e)
+                runs.append(r)
+                continue
+            plans.append(plan)
+            runs.append(plan.out)
+        run_plans(plans, cache, jobs, overrides)
+    return runs, bool(plans)
