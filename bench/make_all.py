@@ -9,9 +9,9 @@ benchmark runs do not change the code version), leaving the working tree's ``dat
 first from nothing (simulation, ingest, preprocessing, analyses, figures, reports), then again
 with nothing changed (every stage should be skipped).
 
-The first run also prints the seconds of every stage of every study (from the time each
-stage's start line appears in the log to the next stage's or the study's summary line),
-slowest first.
+The first run also prints the seconds of every stage of every study (the runner's "done in"
+line; with several workers the stages overlap, so they add up to more than the run), slowest
+first, and the CPU seconds of the whole run (the runner and its workers).
 
 Targets (2 cores, nothing else running): first run under 60 s for the five default studies,
 every analysis stage under 5 s, second run under 3 s.
@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -43,18 +44,19 @@ def boresight() -> list[str]:
     return [str(py) if py.exists() else sys.executable, "-m", "pipeline"]
 
 
-#: "<study>: <stage> (<why>)", the runner's line when it starts a stage
-STAGE_LINE = re.compile(
-    r"^(?:\S+ )*?(?P<study>[A-Za-z0-9][\w.-]*): (?P<stage>[^()]+?) \((?P<why>[^()]*)\)$"
+#: "<study>: <stage> done in <seconds> s", the runner's line when a stage has run
+DONE_STAGE = re.compile(
+    r"^(?:\S+ )*?(?P<study>[A-Za-z0-9][\w.-]*): (?P<stage>.+?) done in (?P<s>[\d.]+) s$"
 )
-DONE_LINE = re.compile(r"^(?:\S+ )*?(?P<study>[A-Za-z0-9][\w.-]*): \d+ stage\(s\) ran")
 
 STAGES: list = []  # (study, stage, seconds) of the last timed run
+CPU = [0.0]  # CPU seconds (user + system) of the last timed run and its workers
 
 
 def timed_run(root: Path, args: list[str]) -> tuple[float, int, str]:
     """Run boresight; the stage start lines are timestamped as they arrive (into STAGES)."""
     env = dict(os.environ, BORESIGHT_ROOT=str(root), PYTHONPATH=str(root / "src"))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.Popen(
         boresight() + args,
@@ -65,20 +67,18 @@ def timed_run(root: Path, args: list[str]) -> tuple[float, int, str]:
         text=True,
         bufsize=1,
     )
-    lines, current = [], None
+    lines = []
     STAGES.clear()
     for line in p.stderr:
-        now = time.perf_counter()
         lines.append(line)
-        text = line.strip()
-        m, done = STAGE_LINE.match(text), DONE_LINE.match(text)
-        if (m or done) and current is not None:
-            STAGES.append((current[0], current[1], now - current[2]))
-            current = None
-        if m and not done:
-            current = (m["study"], m["stage"], now)
+        m = DONE_STAGE.match(line.strip())
+        if m:
+            STAGES.append((m["study"], m["stage"], float(m["s"])))
     rc = p.wait()
-    return time.perf_counter() - t0, rc, "".join(lines)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU[0] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, rc, "".join(lines)
 
 
 def main() -> int:
@@ -98,10 +98,11 @@ def main() -> int:
         runs = []
         for label in ("first run (from nothing)", "second run (nothing changed)"):
             if args is None:  # several named studies: one command each, times summed
-                total, rc, err = 0.0, 0, ""
+                total, rc, err, cpu = 0.0, 0, "", 0.0
                 for s in a.studies:
                     t, r, e = timed_run(root, ["run", s])
-                    total, rc, err = total + t, max(rc, r), err + e
+                    total, rc, err, cpu = total + t, max(rc, r), err + e, cpu + CPU[0]
+                CPU[0] = cpu
             else:
                 total, rc, err = timed_run(root, args)
             runs.append(total)
@@ -116,7 +117,7 @@ def main() -> int:
                 ]
                 print(f"analysis stages over 5 s: {', '.join(slow) or 'none'}")
             status = "ok" if rc == 0 else f"exit status {rc} (failed stages listed below)"
-            print(f"{label}: {total:.2f} s, {status}")
+            print(f"{label}: {total:.2f} s ({CPU[0]:.1f} CPU s), {status}")
             if rc != 0:
                 for line in err.splitlines():
                     if "failed" in line or "error" in line:

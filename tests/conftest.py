@@ -10,6 +10,10 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 SHARED = Path(os.environ.get("BORESIGHT_SHARED", REPO.parent / "shared"))
 
+# `boresight run` in a test runs its stages in its own process unless the test passes --jobs
+# (tests/test_parallel.py does): the suite already runs on every core
+os.environ.setdefault("BORESIGHT_JOBS", "1")
+
 
 def shared_file(rel: str) -> Path:
     """Path of a file under ../shared/data, or skip the test when it is not there."""

@@ -45,6 +45,15 @@ def register(sub) -> None:
         action="store_true",
         help="wait for another run of the same study instead of refusing",
     )
+    p.add_argument(
+        "-j",
+        "--jobs",
+        type=int,
+        metavar="N",
+        help="run up to N stages at once, in worker processes (default: $BORESIGHT_JOBS, "
+        "or the usable CPUs, at most 4; 1 runs every stage in this process); the results "
+        "do not depend on it",
+    )
     p.set_defaults(func=_run)
 
     p = sub.add_parser("list", help="list studies, their analyses and what is stale")
@@ -124,12 +133,17 @@ def _run(args) -> int:
     names = None if args.all else [args.study]
     if args.all and not all_studies():
         log.info("no studies under studies/")
+    from .parallel import default_jobs
+
+    if args.jobs is not None and args.jobs < 1:
+        raise StudyError(f"--jobs {args.jobs}: expected 1 or more", key="--jobs")
     run_all(
         names,
         only=args.only,
         force=args.force,
         overrides=parse_overrides(args.param, args.only),
         wait=args.wait,
+        jobs=args.jobs if args.jobs is not None else default_jobs(),
     )
     return 0
 

@@ -1,0 +1,196 @@
+"""Several stages at once (``run --jobs N``): the order of the graph, the same bytes as one
+stage after the other, and no worker left writing after the run is killed."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from pipeline import run
+from pipeline.run import parallel
+from pipeline.run.hashing import clear_caches
+
+STUDY = """\
+[study]
+name = "{name}"
+
+[design]
+subjects = 3
+factors = {{ viewing = ["EyesOpen", "EyesClosed"] }}
+
+[tracker]
+format = "table"
+files = "raw/sub-{{subject}}/{{viewing}}.csv"
+columns = {{ t = "t_s", x = "x_m", y = "y_m", z = "z_m", qw = "qw", qx = "qx", qy = "qy", qz = "qz" }}
+
+[[analysis]]
+name = "sway_spectrum"
+
+[simulate]
+seed = {seed}
+model = "standing-hud"
+duration_s = 2.0
+
+[simulate.conditions.EyesOpen]
+spread = 1.0
+
+[simulate.conditions.EyesClosed]
+spread = 1.2
+"""
+
+
+def _project(root: Path) -> Path:
+    for name, seed in (("one", 3), ("two", 4)):
+        (root / "studies" / name).mkdir(parents=True)
+        (root / "studies" / name / "study.toml").write_text(STUDY.format(name=name, seed=seed))
+    return root
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    """Every file under data/ and reports/ (apart from the caches: file hashes by file times,
+    and the code scan, which a process that scanned before keeps in memory)."""
+    out = {}
+    for top in ("data", "reports"):
+        for p in sorted((root / top).rglob("*")):
+            if p.is_file() and p.name not in (".hashes.json", ".code-scan.json"):
+                out[p.relative_to(root).as_posix()] = p.read_bytes()
+    return out
+
+
+# --------------------------------------------------------------------------- the graph
+
+
+def _plan(name, stages, todo=None, declared=None):
+    """A plan of fake stages: ``stages`` maps a stage to the stages it depends on."""
+    declared = declared or {}
+    st = {
+        s: SimpleNamespace(name=s, deps=list(d), declared=tuple(declared.get(s, ())))
+        for s, d in stages.items()
+    }
+    todo = set(stages if todo is None else todo)
+    states = {s: ("never run" if s in todo else "up to date") for s in stages}
+    return run.executor.Plan(
+        SimpleNamespace(name=name), st, list(stages), set(), states, run.StudyRun(name)
+    )
+
+
+A = {
+    "simulate": [],
+    "ingest": ["simulate"],
+    "preprocess": ["ingest"],
+    "analysis:a1": ["preprocess"],
+    "analysis:a2": ["preprocess"],
+    "report": ["analysis:a1", "analysis:a2"],
+}
+B = {"ingest": [], "analysis:b1": ["ingest"], "report": ["analysis:b1"]}
+
+
+def test_graph_waits_for_dependencies_reports_and_other_studies():
+    plans = [_plan("A", A), _plan("B", B, declared={"analysis:b1": ["ingested", "A/a1"]})]
+    deps = parallel.graph(plans)
+    # the report waits for every other stage of its study; b1 for the analysis it reads
+    assert deps[("A", "report")] == {("A", s) for s in A if s != "report"}
+    assert deps[("B", "analysis:b1")] == {("B", "ingest"), ("A", "analysis:a1")}
+    assert deps[("A", "simulate")] == set()
+    # counted by hand: simulate precedes the other 5 stages of A and b1 and B's report
+    prio = parallel.downstream(deps)
+    assert prio[("A", "simulate")] == 7
+    assert prio[("A", "analysis:a1")] == 3  # A's report, b1, B's report
+    assert prio[("A", "analysis:a2")] == 1
+    assert prio[("B", "report")] == 0
+    # depths 0..5 hold A.simulate+B.ingest, A.ingest, A.preprocess, a1+a2, A.report+b1,
+    # B.report: at most two at once
+    assert parallel.width(plans, deps) == 2
+
+
+def test_width_counts_only_what_will_run():
+    # one stale analysis and the report: one after the other, so no worker is started
+    plans = [_plan("A", A, todo=["analysis:a1", "report"])]
+    assert parallel.width(plans, parallel.graph(plans)) == 1
+    plans = [_plan("A", A, todo=["analysis:a1", "analysis:a2", "report"])]
+    assert parallel.width(plans, parallel.graph(plans)) == 2
+    assert parallel.width([_plan("A", A, todo=[])], parallel.graph([_plan("A", A)])) == 0
+
+
+def test_default_jobs(monkeypatch):
+    monkeypatch.setenv("BORESIGHT_JOBS", "3")
+    assert parallel.default_jobs() == 3
+    monkeypatch.setenv("BORESIGHT_JOBS", "three")
+    with pytest.raises(Exception, match="BORESIGHT_JOBS='three': expected a whole number"):
+        parallel.default_jobs()
+    monkeypatch.delenv("BORESIGHT_JOBS")
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert parallel.default_jobs() == max(1, min(parallel.MAX_DEFAULT_JOBS, cpus or 1))
+
+
+# --------------------------------------------------------------------------- end to end
+
+
+def _children(pid: int) -> set[int]:
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        with contextlib.suppress(OSError), open(task / "children") as f:
+            out |= {int(x) for x in f.read().split()}
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+def test_two_jobs_killed_and_resumed_write_the_bytes_of_one(tmp_path, monkeypatch):
+    """Two studies run one stage after the other in this process (the reference). In another
+    root a run with two workers is killed (SIGKILL) as soon as its workers run: they end with
+    it. The next run with two workers runs the rest in worker processes and leaves every file
+    under data/ and reports/ as in the reference; a third runs nothing."""
+    ref, root = _project(tmp_path / "ref"), _project(tmp_path / "root")
+    monkeypatch.setenv("BORESIGHT_ROOT", str(ref))
+    serial = run.run_all(jobs=1)
+    assert {p for r in serial for p in r.process.values()} == {os.getpid()}
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", "run", "--all", "--jobs", "2"],
+        env=dict(os.environ, BORESIGHT_ROOT=str(root)),
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stderr is not None
+    workers: set[int] = set()
+    deadline = time.monotonic() + 120
+    while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        workers |= _children(proc.pid)
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert len(workers) == 2  # it had started its two workers
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(p) for p in workers)
+
+    monkeypatch.setenv("BORESIGHT_ROOT", str(root))
+    clear_caches()  # this process scanned the code for the other root
+    together = run.run_all(jobs=2)
+    assert [list(r.status) for r in together] == [list(r.status) for r in serial]
+    ran = [p for r in together for s, p in r.process.items() if r.status[s] == "ran"]
+    assert len(ran) >= 4 and os.getpid() not in ran and len(set(ran)) == 2
+    a, b = _files(ref), _files(root)
+    assert sorted(a) == sorted(b) and len(a) > 20
+    assert [k for k in a if a[k] != b[k]] == []
+    # nothing changed: everything is up to date, and nothing is started for it
+    again = run.run_all(jobs=2)
+    assert {v for r in again for v in r.status.values()} == {"skipped"}
+    assert {p for r in again for p in r.process.values()} == set()
