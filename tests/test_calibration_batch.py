@@ -3,12 +3,15 @@
 import numpy as np
 import pytest
 from _calib_synth import random_cameras, scale_like_dlt
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pipeline.calibration.batch import (
     calibrate_batch,
     condition_number_batch,
     decompose_batch,
     dlt_batch,
+    linear_map,
     reprojection_rms_batch,
 )
 from pipeline.calibration.normalize import normalization_transform
@@ -113,3 +116,29 @@ def test_component_first_symmetric_inverse_against_numpy():
     S = A @ A.transpose(0, 2, 1)  # symmetric positive definite
     inv = inv4_sym(S.transpose(1, 2, 0)).transpose(2, 0, 1)
     assert np.allclose(inv, np.linalg.inv(S), rtol=1e-9, atol=1e-12)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    B=st.integers(1, 700),
+    N=st.integers(1, 90),
+    d=st.sampled_from([2, 3]),
+    diagonal=st.booleans(),
+    zeros=st.booleans(),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_linear_map_equals_einsum_bit_for_bit(B, N, d, diagonal, zeros, seed):
+    # reference: np.einsum itself, on the views condition_number_batch passes (the upper-left
+    # block of a (d+1) x (d+1) transform), signed zeros included
+    rng = np.random.default_rng(seed)
+    T = rng.normal(size=(B, d + 1, d + 1)) * 10.0 ** rng.uniform(-8, 8, size=(B, 1, 1))
+    if diagonal:
+        T[:, :d, :d] *= np.eye(d)
+    p = rng.normal(size=(B, N, d)) * 10.0 ** rng.uniform(-3, 3)
+    if zeros:
+        p = np.where(rng.random(p.shape) < 0.3, -0.0, p)
+        T = np.where(rng.random(T.shape) < 0.3, 0.0, T)
+    ref = np.einsum("bij,bnj->bni", T[:, :d, :d], p)
+    got = linear_map(T[:, :d, :d], p)
+    assert np.array_equal(ref, got)
+    assert np.array_equal(np.signbit(ref), np.signbit(got))

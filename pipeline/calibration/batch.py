@@ -51,6 +51,7 @@ __all__ = [
     "condition_number_batch",
     "reprojection_rms_batch",
     "calibrate_batch",
+    "linear_map",
 ]
 
 _CHUNK = 512
@@ -58,6 +59,29 @@ _DECOMPOSE_CHUNK = 4096
 _FLATNESS_SVD = 1e-3  # below this (points within ~2 % of a plane or a line): SVD
 _PLAIN_STEPS = 8
 _TOL = 1e-13
+
+
+def linear_map(M: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``np.einsum("bij,bnj->bni", M, p)`` for ``M`` (B, d, d) and points ``p`` (B, N, d),
+    d = 2 or 3: the same numbers, 3-4x faster on long batches.
+
+    The products ``t_j = M[b, i, j] p[b, n, j]`` are summed in the order numpy's einsum kernel
+    sums them here (its two-lane loop: ``(0 + t0) + t1``, and ``((0 + t0) + t2) + t1`` for
+    three terms, the third joining the first lane), so that the results are equal to the bit,
+    signed zeros included (tests/test_calibration_batch.py compares them with np.einsum).
+    """
+    d = p.shape[-1]
+    if d not in (2, 3) or M.shape[-2:] != (d, d):
+        return np.einsum("bij,bnj->bni", M, p)
+    out = np.empty(p.shape[:-1] + (d,))
+    cols = [p[..., j] for j in range(d)]
+    for i in range(d):
+        acc = 0.0 + M[:, None, i, 0] * cols[0]
+        if d == 3:
+            acc += M[:, None, i, 2] * cols[2]
+        acc += M[:, None, i, 1] * cols[1]
+        out[..., i] = acc
+    return out
 
 
 def _check_batch(points_3d, points_2d):
@@ -331,8 +355,8 @@ def _dlt_chunk_svd(X, x, normalize):
     too ill-conditioned for the eigenvector route)."""
     T = normalization_transform(x, normalize)
     U = normalization_transform(X, normalize)
-    xn = np.einsum("bij,bnj->bni", T[:, :2, :2], x) + T[:, None, :2, 2]
-    Xn = np.einsum("bij,bnj->bni", U[:, :3, :3], X) + U[:, None, :3, 3]
+    xn = linear_map(T[:, :2, :2], x) + T[:, None, :2, 2]
+    Xn = linear_map(U[:, :3, :3], X) + U[:, None, :3, 3]
     p = np.linalg.svd(design_matrix(Xn, xn))[2][:, -1, :]
     P = np.linalg.inv(T) @ p.reshape(-1, 3, 4) @ U
     return _scale_positive_depth(P, X)
@@ -458,8 +482,8 @@ def condition_number_batch(points_3d, points_2d, normalize: str = "isotropic") -
     X, x = _check_batch(points_3d, points_2d)
     T = normalization_transform(x, normalize)
     U = normalization_transform(X, normalize)
-    xn = np.einsum("bij,bnj->bni", T[:, :2, :2], x) + T[:, None, :2, 2]
-    Xn = np.einsum("bij,bnj->bni", U[:, :3, :3], X) + U[:, None, :3, 3]
+    xn = linear_map(T[:, :2, :2], x) + T[:, None, :2, 2]
+    Xn = linear_map(U[:, :3, :3], X) + U[:, None, :3, 3]
     out = np.full(X.shape[0], np.nan)
     good = np.isfinite(X).all(axis=(1, 2)) & np.isfinite(x).all(axis=(1, 2))
     for start in range(0, X.shape[0], _CHUNK):
