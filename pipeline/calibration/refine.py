@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
@@ -194,6 +193,10 @@ def refine(
     # the rms of the actual start P0 (decomposition round trip is exact to rounding)
     e0 = reprojection_errors(P0, X, x)
     initial_rms = float(np.sqrt(np.mean(e0 * e0)))
+    # scipy.optimize is imported here, not with the package: the Monte Carlo analyses import
+    # pipeline.calibration and never refine
+    from scipy.optimize import least_squares
+
     with np.errstate(all="ignore"):
         try:
             sol = least_squares(residuals, theta0, method=solver, x_scale="jac", **kwargs)
