@@ -168,15 +168,17 @@ def resample_uniform(
     n = int(np.floor((t1 - t0) * rate_hz + 1e-9)) + 1
     tn = t0 + np.arange(n) / rate_hz
     j = np.clip(np.searchsorted(t, tn, side="right") - 1, 0, len(t) - 2)
-    frac = (tn - t[j]) / (t[j + 1] - t[j])
-    out = v[j] + (v[j + 1] - v[j]) * frac[:, None]
+    tj, tj1 = t[j], t[j + 1]
+    vj, vj1 = v[j], v[j + 1]
+    frac = (tn - tj) / (tj1 - tj)
+    out = vj + (vj1 - vj) * frac[:, None]
     snap = max(float(snap_fraction) / float(rate_hz), 1e-9)
     # a grid time at (or within the snapping tolerance of) a source sample takes its value
-    hit0 = np.abs(tn - t[j]) <= snap
-    hit1 = ~hit0 & (np.abs(tn - t[j + 1]) <= snap)
+    hit0 = np.abs(tn - tj) <= snap
+    hit1 = ~hit0 & (np.abs(tn - tj1) <= snap)
     exact = hit0 | hit1
-    out[hit0] = v[j[hit0]]
-    out[hit1] = v[j[hit1] + 1]
+    np.copyto(out, vj, where=hit0[:, None])
+    np.copyto(out, vj1, where=hit1[:, None])
     if quaternion_columns is not None:
         q = out[:, quaternion_columns]
         nrm = np.linalg.norm(q, axis=1, keepdims=True)

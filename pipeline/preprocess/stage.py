@@ -307,12 +307,14 @@ def preprocess_trials(trials: list[dict], params: dict, offset: dict) -> tuple[p
             columns[name][dst] = c[name]
         flags[dst] = c["flags"]
         codes[dst] = c["_code"]
+    # copy=False: the columns become the frame's own (no 2-D block stacked from them)
     df = pd.DataFrame(
         {
             "trial": pd.Categorical.from_codes(code_of[codes], names),
             **columns,
             "flags": flags,
-        }
+        },
+        copy=False,
     )
     return df, [s[4] for s in stage1]
 
