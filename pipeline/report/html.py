@@ -97,12 +97,22 @@ def _env():
 # --------------------------------------------------------------------------- content
 
 
+def _table(path: Path):
+    """A Parquet table for the report, without the provenance that :func:`read_parquet` puts
+    in ``attrs``: pandas deep-copies ``attrs`` into every frame derived from it (each
+    selection, ``fillna``, group), and the provenance of an ingested table lists every raw
+    file; the report reads the provenance with :func:`read_provenance` where it prints it."""
+    df = read_parquet(path)
+    df.attrs = {}
+    return df
+
+
 def data_quality(st: Study) -> dict:
     """Counts from ``trials.parquet`` and the preprocessing provenance, for the report."""
     p = paths.ingested_dir(st.name) / "trials.parquet"
     if not p.exists():
         return {"available": False}
-    trials = read_parquet(p)
+    trials = _table(p)
     totals = [("raw files", len(trials))]
     for c, label in COUNT_COLUMNS.items():
         if c in trials.columns:
@@ -217,8 +227,8 @@ def _analysis_section(st: Study, spec: dict, failures: dict) -> dict:
     sec["replications"] = [t for t in env.get("tests", []) if t.get("role") == "replication"]
     pq_path = paths.results_dir(st.name) / f"{name}.parquet"
     pt_path = paths.results_dir(st.name) / f"{name}.trials.parquet"
-    df = read_parquet(pq_path) if pq_path.exists() else None
-    pt = read_parquet(pt_path) if pt_path.exists() else None
+    df = _table(pq_path) if pq_path.exists() else None
+    pt = _table(pt_path) if pt_path.exists() else None
     if df is not None:
         sec["rows"] = len(df)
     if df is not None and pt is not None and same_table(df, pt):
