@@ -135,19 +135,10 @@ def accuracy_tests(tab: pd.DataFrame, dv: str, az: str, el: str, subject: str) -
 
 
 def _fig_accuracy(study, pts, per_dir, caption):
-    from pipeline.report.style import PALETTE, axis_label, new_figure, save_figure
+    from pipeline.report.style import PALETTE, PanelGrid, axis_label, save_figure
 
     az = sorted(per_dir["azimuth_nominal_deg"].unique())
     el = sorted(per_dir["elevation_nominal_deg"].unique(), reverse=True)
-    fig, axes = new_figure(
-        len(el),
-        len(az),
-        width="double",
-        height_in=1.3 * len(el) + 0.4,
-        squeeze=False,
-        sharex=True,
-        sharey=True,
-    )
     lim = (
         float(
             np.nanquantile(
@@ -159,24 +150,20 @@ def _fig_accuracy(study, pts, per_dir, caption):
         else 1.0
     )
     lim = max(lim, 1e-3)
+    grid = PanelGrid(len(el), len(az), lim, width="double", height_in=1.3 * len(el) + 0.4)
+    p_az, p_el = pts["azimuth_nominal_deg"].to_numpy(), pts["elevation_nominal_deg"].to_numpy()
+    yaw, pitch = pts["yaw_offset_deg"].to_numpy(float), pts["pitch_offset_deg"].to_numpy(float)
     for i, e in enumerate(el):
         for j, a in enumerate(az):
-            ax = axes[i, j]
-            s = pts[(pts.azimuth_nominal_deg == a) & (pts.elevation_nominal_deg == e)]
-            ax.scatter(
-                s.yaw_offset_deg,
-                s.pitch_offset_deg,
-                s=0.5,
-                alpha=0.3,
-                lw=0,
-                color=PALETTE[0],
-                rasterized=True,
-            )
-            ax.plot(0, 0, "+", color="red", markersize=8, mew=1.5)
+            sel = (p_az == a) & (p_el == e)
+            grid.scatter(i, j, yaw[sel], pitch[sel])
+            grid.plot(i, j, 0, 0, "+", color="red", markersize=8, mew=1.5)
             r = per_dir[(per_dir.azimuth_nominal_deg == a) & (per_dir.elevation_nominal_deg == e)]
             if len(r):
                 r = r.iloc[0]
-                ax.plot(
+                grid.plot(
+                    i,
+                    j,
                     r.mean_yaw_offset_deg,
                     r.mean_pitch_offset_deg,
                     "o",
@@ -187,21 +174,25 @@ def _fig_accuracy(study, pts, per_dir, caption):
                 )
                 if np.isfinite(r.principal_component_deg):
                     t = np.radians(r.principal_component_deg)
-                    ax.plot(
+                    grid.plot(
+                        i,
+                        j,
                         r.mean_yaw_offset_deg + lim * np.array([-1, 1]) * np.cos(t),
                         r.mean_pitch_offset_deg + lim * np.array([-1, 1]) * np.sin(t),
                         "--",
                         color="k",
                         lw=0.8,
                     )
-            ax.set_title(f"({a:g}°, {e:g}°)", fontsize=7)
-            ax.set_xlim(-lim, lim)
-            ax.set_ylim(-lim, lim)
-            if i == len(el) - 1:
-                ax.set_xlabel(axis_label("Yaw offset", "deg"))
-            if j == 0:
-                ax.set_ylabel(axis_label("Pitch offset", "deg"))
-    return save_figure(fig, study, "fig6_8_accuracy_directions", caption=caption)
+            grid.title(i, j, f"({a:g}°, {e:g}°)")
+    grid.finish(
+        axis_label("Yaw offset", "deg"),
+        axis_label("Pitch offset", "deg"),
+        s=0.5,
+        alpha=0.3,
+        lw=0,
+        color=PALETTE[0],
+    )
+    return save_figure(grid.fig, study, "fig6_8_accuracy_directions", caption=caption)
 
 
 def _fig_labels(study, pts, tab, a, e, rep, caption):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import struct
 
 import numpy as np
+import pytest
 
 from pipeline.report import style
 from pipeline.report.html import figure_caption
@@ -74,11 +75,13 @@ def test_level_colors_stable():
     assert len(set(a.values())) == 3
 
 
-def test_png_compaction_keeps_every_pixel_and_svg_rasters_at_their_dpi(project):
-    """The written PNG has the pixels matplotlib renders at 300 dpi (compared with Pillow's
-    decoding of matplotlib's own PNG), only stored as RGB and compressed harder; the SVG's
+def test_png_palette_keeps_frequent_colours_and_svg_rasters_at_their_dpi(project):
+    """The written PNG is a palette image of matplotlib's 300 dpi rendering (compared with
+    Pillow's decoding of matplotlib's own PNG): the 128 most frequent colours (here the white
+    background and the points' densest shades) exactly, every pixel within 24 of 255 per
+    channel and the mean change below 0.5; smaller than matplotlib's file. The SVG's
     rasterised layer is embedded at SVG_RASTER_DPI (its pixel width is the axes width times
-    that dpi, a hand calculation)."""
+    that dpi, a hand calculation), also as a palette image."""
     import base64
     import io
     import re
@@ -93,11 +96,18 @@ def test_png_compaction_keeps_every_pixel_and_svg_rasters_at_their_dpi(project):
     style.save_figure(fig, "s", "dense", close=False)
     fig_dir = project / "reports" / "s" / "figures"
     want = np.asarray(Image.open(io.BytesIO(ref.getvalue())).convert("RGBA"))
-    assert (want[..., 3] == 255).all()  # opaque: RGB loses nothing
+    assert (want[..., 3] == 255).all()  # opaque: stored without alpha
+    want = want[..., :3].astype(int)
     with Image.open(fig_dir / "dense.png") as im:
-        assert im.mode == "RGB"
-        got = np.asarray(im)
-    np.testing.assert_array_equal(got, want[..., :3])
+        assert im.mode == "P"
+        got = np.asarray(im.convert("RGB")).astype(int)
+    key = want @ [65536, 256, 1]  # one number per colour
+    colours, counts = np.unique(key, return_counts=True)
+    assert len(colours) > 256  # the quantised case
+    same = np.isin(key, colours[np.argsort(-counts, kind="stable")[:128]])
+    np.testing.assert_array_equal(got[same], want[same])
+    assert (want[0, 0] == 255).all() and (got[0, 0] == 255).all()  # white stays white
+    assert np.abs(got - want).max() <= 24 and np.abs(got - want).mean() < 0.5
     assert (fig_dir / "dense.png").stat().st_size < len(ref.getvalue())
     dx, _ = _png_dpi(fig_dir / "dense.png")
     assert abs(dx - 300) < 0.1
@@ -106,11 +116,83 @@ def test_png_compaction_keeps_every_pixel_and_svg_rasters_at_their_dpi(project):
     assert len(imgs) == 1
     with Image.open(io.BytesIO(base64.b64decode(imgs[0]))) as r:
         w_px = r.size[0]
+        assert r.mode == "P"
     bbox = ax.get_window_extent()  # pixels at the figure's dpi
     w_in = bbox.width / fig.dpi
     # the raster layer covers the scatter's extent, within the axes: at most its width in px
     assert w_px <= w_in * style.SVG_RASTER_DPI + 2
     assert w_px > 0.5 * w_in * style.SVG_RASTER_DPI
+
+
+def test_png_palette_is_exact_up_to_256_colours():
+    """An image with 256 colours or fewer (RGB, or RGBA with translucent pixels as in an SVG's
+    raster layer) comes back pixel for pixel; one more colour and it is quantised."""
+    import io
+
+    from PIL import Image
+
+    rng = np.random.default_rng(7)
+    for mode, n in (("RGB", 256), ("RGBA", 200)):
+        colours = rng.integers(0, 256, (n, len(mode)), dtype=np.uint8)
+        a = colours[rng.integers(0, n, (60, 90))]
+        im = Image.frombytes(mode, (90, 60), a.tobytes())
+        data = io.BytesIO()
+        im.save(data, format="png")
+        out = style._compact_png(data.getvalue(), dpi=None)
+        with Image.open(io.BytesIO(out)) as back:
+            assert back.mode == "P"
+            np.testing.assert_array_equal(np.asarray(back.convert(mode)), a)
+    a = rng.integers(0, 256, (60, 90, 3), dtype=np.uint8)  # about 5400 colours
+    q = np.asarray(
+        style._palette_image(Image.frombytes("RGB", (90, 60), a.tobytes())).convert("RGB")
+    )
+    assert len(np.unique(q.reshape(-1, 3), axis=0)) <= 256
+
+
+def test_tick_labels_have_the_decimals_the_ticks_need():
+    # hand: ScalarFormatter writes 0.00 beside -0.02; whole numbers get none
+    assert style._tick_labels([-0.02, 0.0, 0.02]) == ["\N{MINUS SIGN}0.02", "0.00", "0.02"]
+    assert style._tick_labels([-10.0, 0.0, 10.0]) == ["\N{MINUS SIGN}10", "0", "10"]
+    assert style._tick_labels([0.0, 0.25, 0.5]) == ["0.00", "0.25", "0.50"]
+
+
+def test_panel_grid_square_panels_one_scale_points_and_lines_kept_inside():
+    """PanelGrid: every panel shows [-lim, lim]² as a square on the page (equal aspect), the
+    same size for all; a point outside the window is left out; a line is clipped to its panel;
+    the tick labels are on the bottom row and the left column only."""
+    from matplotlib.collections import PathCollection
+
+    g = style.PanelGrid(2, 3, 1.0, width="double", height_in=3.0)
+    g.scatter(0, 0, [0.0, 0.5, 1.5], [0.0, -0.5, 0.0])  # the third is outside
+    g.scatter(1, 2, [0.25], [0.75])
+    lines = g.plot(1, 1, [-5, 5], [0, 0], "--")
+    g.title(0, 0, "(0°, 10°)")
+    g.finish("Yaw (deg)", "Pitch (deg)", s=1)
+    fig, ax = g.fig, g.ax
+    fig.canvas.draw()
+    (sc,) = [c for c in ax.collections if isinstance(c, PathCollection)]
+    cx, cy = g.centre(0, 0)
+    cx2, cy2 = g.centre(1, 2)
+    np.testing.assert_allclose(
+        sc.get_offsets(), [[cx, cy], [cx + 0.5, cy - 0.5], [cx2 + 0.25, cy2 + 0.75]]
+    )
+    sizes = []
+    for i in range(2):
+        for j in range(3):
+            x, y = g.centre(i, j)
+            (x0, y0), (x1, y1) = ax.transData.transform([(x - 1, y - 1), (x + 1, y + 1)])
+            sizes.append((x1 - x0, y1 - y0))
+    np.testing.assert_allclose(sizes, [sizes[0]] * 6, rtol=1e-9)
+    assert sizes[0][0] == pytest.approx(sizes[0][1], rel=1e-9)
+    x, y = g.centre(1, 1)
+    # a rectangle clip path becomes the line's clip box (matplotlib), in display pixels
+    clip = lines[0].get_clip_box()
+    np.testing.assert_allclose(
+        clip.get_points(), ax.transData.transform([(x - 1, y - 1), (x + 1, y + 1)])
+    )
+    labels = [t.get_text() for t in ax.get_xticklabels()]
+    assert len(labels) == 3 * len(g.ticks) and labels[: len(g.ticks)] == style._tick_labels(g.ticks)
+    assert len(ax.get_yticklabels()) == 2 * len(g.ticks)
 
 
 def _panels(seed=5):
@@ -132,7 +214,8 @@ def _panels(seed=5):
 
 def test_laid_out_once_same_pixels_as_savefig_tight(project):
     """save_figure lays a figure out once for both files; its PNG has the pixels of
-    matplotlib's own ``savefig(dpi=300, bbox_inches="tight")`` of the same figure (built
+    matplotlib's own ``savefig(dpi=300, bbox_inches="tight")`` of the same figure, stored as
+    the same palette image (built
     twice from one seed), the same bytes when rendered again, and the figure keeps its
     layout engine afterwards."""
     import io
@@ -141,7 +224,9 @@ def test_laid_out_once_same_pixels_as_savefig_tight(project):
 
     ref = io.BytesIO()
     _panels().savefig(ref, format="png", dpi=style.DPI, bbox_inches="tight")
-    want = np.asarray(Image.open(io.BytesIO(ref.getvalue())).convert("RGB"))
+    # the pixels as save_figure stores them (a palette image of the same rendering)
+    rendered = Image.open(io.BytesIO(ref.getvalue())).convert("RGB")
+    want = np.asarray(style._palette_image(rendered).convert("RGB"))
     fig = _panels()
     engine = fig.get_layout_engine()
     style.save_figure(fig, "s", "grid", close=False)

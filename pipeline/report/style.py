@@ -50,6 +50,7 @@ __all__ = [
     "save_figure",
     "axis_label",
     "level_colors",
+    "PanelGrid",
     "PALETTE",
     "DPI",
     "FIGSIZE_SINGLE_IN",
@@ -151,19 +152,241 @@ def level_colors(levels) -> dict:
     return {lv: PALETTE[i % len(PALETTE)] for i, lv in enumerate(levels)}
 
 
-def _compact_png(data: bytes) -> bytes:
-    """The same pixels, losslessly smaller: RGB instead of RGBA when every pixel is opaque (the
-    figure background is), and zlib at its highest level with the best row filters (Pillow's
-    ``optimize``); the 300 dpi pHYs chunk is kept and no text chunk is written."""
+def _tick_labels(ticks) -> list[str]:
+    """Tick labels with as many decimals as the ticks need (the same for all, as
+    matplotlib's ScalarFormatter writes them), with a minus sign for negative values."""
+    import numpy as np
+
+    t = np.asarray(ticks, float)
+    dec = next((k for k in range(12) if np.allclose(np.round(t, k), t, rtol=0, atol=1e-9)), 12)
+    out = [f"{v:.{dec}f}" for v in t]
+    return [("\N{MINUS SIGN}" + x[1:]) if x.startswith("-") else x for x in out]
+
+
+class PanelGrid:
+    """Small multiples in one Axes: ``nrows x ncols`` square panels that all show the data
+    window ``[-lim, lim]²`` at the same scale (equal aspect), each with its own frame, grid,
+    ticks and title, the tick labels on the bottom row and the left column.
+
+    It looks like a grid of shared, equal-aspect Axes, and costs what one Axes costs: on the
+    15-panel direction figures (thesis figs. 6.5, 6.6, 6.8) the Axes' own layout and tick
+    bookkeeping, repeated for the layout, the PNG and the SVG, took most of the figure's time.
+    Panel ``(i, j)`` (row ``i`` from the top, column ``j``) is centred at :meth:`centre`; its
+    data are drawn shifted by that centre. A point outside the window is left out
+    (:meth:`scatter`), a line is clipped to the panel (:meth:`plot`), as an Axes would clip.
+    """
+
+    def __init__(
+        self,
+        nrows: int,
+        ncols: int,
+        lim: float,
+        width: str | float = "double",
+        height_in: float | None = None,
+        hgap: float = 0.18,
+        vgap: float = 0.32,
+        nticks: int = 4,
+    ):
+        import numpy as np
+        from matplotlib.ticker import MaxNLocator
+
+        self.nrows, self.ncols, self.lim = int(nrows), int(ncols), float(lim)
+        self.fig, self.ax = new_figure(width=width, height_in=height_in)
+        ticks = MaxNLocator(nbins=nticks, steps=[1, 2, 2.5, 5, 10]).tick_values(-lim, lim)
+        self.ticks = ticks[(ticks >= -lim - 1e-12 * lim) & (ticks <= lim + 1e-12 * lim)]
+        side = 2.0 * self.lim
+        self._cx = np.arange(self.ncols) * side * (1.0 + hgap)
+        self._cy = (self.nrows - 1 - np.arange(self.nrows)) * side * (1.0 + vgap)
+        self._points: list = []
+
+    def centre(self, i: int, j: int) -> tuple[float, float]:
+        """Data coordinates of the centre of panel ``(i, j)``."""
+        return float(self._cx[j]), float(self._cy[i])
+
+    def scatter(self, i: int, j: int, x, y) -> None:
+        """Points of panel ``(i, j)`` (drawn by :meth:`finish`, all panels in one scatter);
+        points outside the window are left out."""
+        import numpy as np
+
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        ok = (np.abs(x) <= self.lim) & (np.abs(y) <= self.lim)
+        cx, cy = self.centre(i, j)
+        self._points.append((x[ok] + cx, y[ok] + cy))
+
+    def plot(self, i: int, j: int, x, y, *args, **kw):
+        """``Axes.plot`` in panel ``(i, j)``'s coordinates, clipped to the panel."""
+        import numpy as np
+        from matplotlib.patches import Rectangle
+
+        cx, cy = self.centre(i, j)
+        lines = self.ax.plot(np.asarray(x, float) + cx, np.asarray(y, float) + cy, *args, **kw)
+        box = Rectangle(
+            (cx - self.lim, cy - self.lim), 2 * self.lim, 2 * self.lim, transform=self.ax.transData
+        )
+        for ln in lines:
+            ln.set_clip_path(box)
+        return lines
+
+    def title(self, i: int, j: int, text: str, fontsize: float = 7) -> None:
+        cx, cy = self.centre(i, j)
+        self.ax.annotate(
+            text,
+            (cx, cy + self.lim),
+            xytext=(0, 3),
+            textcoords="offset points",
+            ha="center",
+            va="bottom",
+            fontsize=fontsize,
+            annotation_clip=False,
+        )
+
+    def finish(self, xlabel: str, ylabel: str, **scatter_kw) -> None:
+        """Draw the points (one rasterised scatter, ``scatter_kw`` its style), the frames
+        (left and bottom, as the style's Axes have), grid lines, ticks, tick labels and the
+        axis labels."""
+        import numpy as np
+        from matplotlib.collections import LineCollection
+        from matplotlib.markers import TICKDOWN, TICKLEFT
+        from matplotlib.ticker import FixedFormatter, FixedLocator
+
+        rc = matplotlib.rcParams
+        ax, lim, t = self.ax, self.lim, self.ticks
+        if self._points:
+            x = np.concatenate([p[0] for p in self._points])
+            y = np.concatenate([p[1] for p in self._points])
+            ax.scatter(x, y, **{"rasterized": True, **scatter_kw})
+        grid, frames, tx, ty = [], [], [], []
+        for cy in self._cy:
+            for cx in self._cx:
+                x0, y0, x1, y1 = cx - lim, cy - lim, cx + lim, cy + lim
+                grid += [[(cx + v, y0), (cx + v, y1)] for v in t]
+                grid += [[(x0, cy + v), (x1, cy + v)] for v in t]
+                frames.append([(x0, y1), (x0, y0), (x1, y0)])
+                tx += [(cx + v, y0) for v in t]
+                ty += [(x0, cy + v) for v in t]
+        ax.add_collection(
+            LineCollection(
+                grid,
+                colors=rc["grid.color"],
+                linewidths=rc["grid.linewidth"],
+                alpha=rc["grid.alpha"],
+                zorder=0.5,
+            )
+        )
+        ax.add_collection(
+            LineCollection(frames, colors=rc["axes.edgecolor"], linewidths=rc["axes.linewidth"])
+        )
+        for pts, marker, kind in ((tx, TICKDOWN, "xtick"), (ty, TICKLEFT, "ytick")):
+            a = np.asarray(pts, float)
+            ax.plot(
+                a[:, 0],
+                a[:, 1],
+                ls="none",
+                marker=marker,
+                markersize=rc[f"{kind}.major.size"],
+                markeredgewidth=rc[f"{kind}.major.width"],
+                color=rc[f"{kind}.color"],
+                clip_on=False,
+            )
+        ax.grid(False)
+        for sp in ax.spines.values():
+            sp.set_visible(False)
+        labels = _tick_labels(t)
+        ax.xaxis.set_major_locator(FixedLocator(np.concatenate([cx + t for cx in self._cx])))
+        ax.xaxis.set_major_formatter(FixedFormatter(labels * self.ncols))
+        ax.yaxis.set_major_locator(FixedLocator(np.concatenate([cy + t for cy in self._cy])))
+        ax.yaxis.set_major_formatter(FixedFormatter(labels * self.nrows))
+        ax.minorticks_off()
+        # the Axes' own tick marks would double the panels' (drawn above): labels only, at
+        # the distance from the frame they have in a plain Axes
+        pad = rc["xtick.major.size"] + rc["xtick.major.pad"]
+        ax.tick_params(length=0, pad=pad)
+        ax.set_xlim(self._cx[0] - lim, self._cx[-1] + lim)
+        ax.set_ylim(self._cy[-1] - lim, self._cy[0] + lim)
+        ax.set_aspect("equal")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+
+
+#: most colours a PNG keeps: a figure with more is quantised to this many (a palette PNG)
+PNG_COLOURS = 256
+#: zlib level of the written PNGs (9 makes the palette PNGs of the dense figures 5 % smaller
+#: and takes five times longer)
+PNG_COMPRESS_LEVEL = 6
+
+
+def _palette_image(im):
+    """``im`` (RGB or RGBA) as a palette image of at most :data:`PNG_COLOURS` colours.
+
+    A figure with that many colours or fewer keeps exactly its pixels. One with more
+    (antialiased edges of translucent points, colour maps) keeps its 128 most frequent colours
+    exactly (background, text, lines, the palette's colours) and adds a 128-colour palette of
+    the rest (Pillow's fast octree); every other colour becomes its nearest palette colour
+    (no dithering). A channel of a rare colour moves by at most about 15 of 255 on line and
+    scatter figures; tests/test_report_style.py measures it."""
+    import numpy as np
+    from PIL import Image
+
+    a = np.asarray(im)
+    nch = a.shape[-1]
+    shifts = np.array([8 * (nch - 1 - k) for k in range(nch)], dtype=np.uint32)
+    packed = np.bitwise_or.reduce(a.reshape(-1, nch).astype(np.uint32) << shifts, axis=1)
+    keys, inv, counts = np.unique(packed, return_inverse=True, return_counts=True)
+    px = ((keys[:, None] >> shifts) & 255).astype(np.int32)  # the colours, (U, channels)
+    if len(keys) <= PNG_COLOURS:
+        palette, idx = px, inv
+    else:
+        top = px[np.argsort(-counts, kind="stable")[: PNG_COLOURS // 2]]
+        q = im.quantize(
+            PNG_COLOURS // 2, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE
+        )
+        used = np.unique(np.asarray(q))
+        rest = np.array(q.getpalette(rawmode=im.mode), dtype=np.int32).reshape(-1, nch)[used]
+        palette = np.unique(np.concatenate([top, rest]), axis=0)
+        near = ((px[:, None, :] - palette[None, :, :]) ** 2).sum(axis=-1).argmin(axis=1)
+        idx = near[inv]
+    out = Image.frombytes("P", im.size, idx.astype(np.uint8).tobytes())
+    out.putpalette(palette.astype(np.uint8).tobytes(), rawmode=im.mode)
+    return out
+
+
+def _compact_png(data: bytes, dpi: int | None = DPI) -> bytes:
+    """The PNG ``data`` (as matplotlib writes it: RGBA) stored smaller: RGB when every pixel is
+    opaque (the figure background is), then as a palette image (:func:`_palette_image`:
+    exactly its pixels when it has at most 256 colours); the ``dpi`` pHYs chunk (300) is
+    written and no text chunk."""
     from PIL import Image
 
     with Image.open(io.BytesIO(data)) as im:
         im.load()
         if im.mode == "RGBA" and im.getchannel("A").getextrema() == (255, 255):
             im = im.convert("RGB")
+        elif im.mode not in ("RGB", "RGBA"):
+            im = im.convert("RGBA")
         buf = io.BytesIO()
-        im.save(buf, format="png", optimize=True, dpi=(DPI, DPI))
+        kw = {"dpi": (dpi, dpi)} if dpi else {}
+        _palette_image(im).save(buf, format="png", compress_level=PNG_COMPRESS_LEVEL, **kw)
     return buf.getvalue()
+
+
+_SVG_PNG = None
+
+
+def _compact_svg(svg: bytes) -> bytes:
+    """The SVG with each embedded raster layer (a base64 PNG) stored as
+    :func:`_compact_png` stores a figure, without a dpi chunk (its size is in the SVG)."""
+    import base64
+    import re
+
+    global _SVG_PNG
+    if _SVG_PNG is None:
+        _SVG_PNG = re.compile(rb"(data:image/png;base64,\n)([A-Za-z0-9+/=]+)")
+
+    def one(m):
+        png = _compact_png(base64.b64decode(m.group(2)), dpi=None)
+        return m.group(1) + base64.b64encode(png)
+
+    return _SVG_PNG.sub(one, svg)
 
 
 def save_figure(fig, study: str, name: str, caption: str = "", close: bool = True) -> list[str]:
@@ -202,8 +425,12 @@ def save_figure(fig, study: str, name: str, caption: str = "", close: bool = Tru
                 ("svg", SVG_METADATA, SVG_RASTER_DPI),
             ):
                 buf = io.BytesIO()
-                fig.savefig(buf, format=ext, dpi=dpi, metadata=meta, bbox_inches=bbox)
-                data = buf.getvalue() if ext == "svg" else _compact_png(buf.getvalue())
+                # the PNG is stored uncompressed here: it is decoded and compressed again
+                kw = {"pil_kwargs": {"compress_level": 0}} if ext == "png" else {}
+                fig.savefig(buf, format=ext, dpi=dpi, metadata=meta, bbox_inches=bbox, **kw)
+                data = (
+                    _compact_svg(buf.getvalue()) if ext == "svg" else _compact_png(buf.getvalue())
+                )
                 atomic_write_bytes(out / f"{name}.{ext}", data)
                 rel.append(f"figures/{name}.{ext}")
     finally:
