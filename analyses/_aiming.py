@@ -13,7 +13,6 @@ The parameters the four analyses share are :data:`PARAMETERS` (``boresight descr
 from __future__ import annotations
 
 import logging
-import weakref
 from typing import NamedTuple
 
 import numpy as np
@@ -85,8 +84,19 @@ def load(inputs, opts: dict):
     through the analysis's :class:`pipeline.contract.Inputs`; only the columns these need
     are read from the Parquet files (column projection)."""
     study = inputs.study
+    src = (
+        "preprocessed/eye.parquet"
+        if inputs.exists("preprocessed/eye.parquet")
+        else "ingested/samples.parquet"
+    )
+    key = _load_key(inputs, src, opts)
+    hit = _LOADED.get("entry")
+    if hit is not None and hit[0] == key:
+        # the same files and options as the analysis before: the same table (a shallow copy:
+        # a column an analysis adds or changes stays its own), and a copy of the trials
+        return hit[1].copy(deep=False), hit[2].copy(), inputs.provenance()
     trials = inputs.table("ingested/trials.parquet")
-    if inputs.exists("preprocessed/eye.parquet"):
+    if src == "preprocessed/eye.parquet":
         eye_p = inputs.file("preprocessed/eye.parquet")
         names = inputs.columns("preprocessed/eye.parquet")
         fwd = next((c for c in _FWD_NAMES if all(x in names for x in c)), ())
@@ -132,7 +142,36 @@ def load(inputs, opts: dict):
     out[EYE] = eye
     out[DIR] = d
     trials = pd.DataFrame({c: trials[c].to_numpy() for c in trials.columns})  # no attrs
-    return out, trials, inputs.provenance()
+    _LOADED["entry"] = (key, out, trials)
+    return out.copy(deep=False), trials.copy(), inputs.provenance()
+
+
+#: the last table :func:`load` built, with its key (one study at a time)
+_LOADED: dict = {}
+
+
+def _load_key(inputs, src: str, opts: dict) -> tuple:
+    """What :func:`load`'s result depends on: the two files read (path and sha256, recorded as
+    read here), the forward axis, and for the ingested samples the study's eye offset, tracker
+    axes and trial window."""
+    import json
+
+    study = inputs.study
+    files = []
+    for rel in ("ingested/trials.parquet", src):
+        p = inputs.file(rel)
+        files.append((str(p), inputs.opened.get(rel)))
+    extra = None
+    if src != "preprocessed/eye.parquet":
+        extra = json.dumps(
+            [
+                study.config.get("eye_offset", {}).get("vector_m"),
+                study.tracker.get("axes"),
+                study.design.get("trial_window_s"),
+            ],
+            default=str,
+        )
+    return (tuple(files), json.dumps(opts.get("forward"), default=str), extra)
 
 
 def _trial_ids(col: pd.Series):
@@ -162,10 +201,10 @@ _GROUPED: dict = {}
 def grouped(samples: pd.DataFrame) -> Grouped:
     """The samples as :class:`Grouped` (one stable sort, skipped when already in order),
     computed once per table and kept while the table lives."""
-    key = id(samples)
-    hit = _GROUPED.get(key)
-    if hit is not None and hit[0]() is samples:
-        return hit[1]
+    key = _buffers(samples)
+    hit = _GROUPED.get("entry")
+    if key is not None and hit is not None and hit[0] == key:
+        return hit[2]
     tr = samples["trial"]
     if isinstance(tr.dtype, pd.CategoricalDtype) and not tr.isna().any():
         # sorted categories, codes remapped
@@ -196,8 +235,25 @@ def grouped(samples: pd.DataFrame) -> Grouped:
     offsets = np.searchsorted(codes, np.arange(len(names) + 1))
     g = Grouped(np.asarray(names, dtype=object), offsets, t, e, d)
     _GROUPED.clear()  # one table at a time
-    _GROUPED[key] = (weakref.ref(samples), g)
+    _MEASURES.clear()
+    if key is not None:
+        # the table is kept with its key: its buffers cannot be freed and reused meanwhile
+        _GROUPED["entry"] = (key, samples, g)
     return g
+
+
+def _buffers(samples: pd.DataFrame) -> tuple | None:
+    """The memory of the columns :func:`grouped` reads (address, shape, strides of each; the
+    trial codes and categories): equal only for the same table or a shallow copy of it (pandas
+    copies on write, so a changed column is new memory). ``None`` (never equal) when the trial
+    ids are not categorical."""
+    tr = samples["trial"]
+    if not isinstance(tr.dtype, pd.CategoricalDtype):
+        return None
+    out: list = [len(samples), tuple(str(c) for c in tr.cat.categories)]
+    for a in [tr.array.codes] + [samples[c].to_numpy() for c in ["t_s", *EYE, *DIR]]:
+        out.append((a.__array_interface__["data"][0], a.dtype.str, a.shape, a.strides))
+    return tuple(out)
 
 
 def by_trial(samples: pd.DataFrame) -> dict:
@@ -276,12 +332,55 @@ def trial_measures(
 
     All trials are measured at once over the whole columns, split by offsets
     (:func:`pipeline.measures.aiming.segment_measures`); each value equals the per-trial
-    function on the trial's kept samples (tests/test_grouped_measures.py).
+    function on the trial's kept samples (tests/test_grouped_measures.py). The table is kept
+    for the next call on the same samples (the same column memory, :func:`grouped`), trials
+    and options, so the analyses of one run measure the trials once; the compensated ADCD is
+    computed (and kept) the first time it is asked for.
     """
     g = grouped(samples)
+    base = _base_measures(g, trials, opts)
+    table = base["table"].copy()
+    dist = opts.get("target_distance_m")
+    pos = base["pos"]
+    if compensate and dist and pos.any():
+        comp = base["compensated"].get(float(dist))
+        if comp is None:
+            rows_k, off = base["rows"], base["offsets"]
+            seg = np.repeat(np.arange(len(off) - 1), np.diff(off))
+            e = np.where(pos[seg][:, None], g.eye[rows_k], 0.0)
+            m = am.segment_measures(e, g.dir[rows_k], off, distance_m=float(dist), measures="adcd")
+            comp = np.where(pos, m["adcd_compensated_deg"], np.nan).astype(float)
+            base["compensated"][float(dist)] = comp
+        table["adcd_compensated_deg"] = comp
+    return table
+
+
+#: the trial table of the last samples measured (one entry; cleared with :func:`grouped`'s)
+_MEASURES: dict = {}
+
+
+def _base_measures(g: Grouped, trials: pd.DataFrame, opts: dict) -> dict:
+    """The per-trial table of :func:`trial_measures` without the compensated ADCD, with the
+    rows measured, kept for the same :class:`Grouped`, trials and options."""
+    key = tuple(repr(opts.get(k)) for k in ("subject", "factors", "azimuth", "elevation"))
+    hit = _MEASURES.get("entry")
+    if (
+        hit is not None
+        and hit["grouped"] is g
+        and hit["key"] == key
+        and hit["trials"].columns.equals(trials.columns)
+        and hit["trials"].equals(trials)
+    ):
+        for w in hit["warnings"]:
+            log.warning(w)
+        return hit
     rows_k, idx, off, has_pos, sizes, n_ok = _kept(g, np.ones(len(g.names), bool), None)
-    for i in np.flatnonzero(n_ok < 3):
-        log.warning(f"trial {g.names[i]}: fewer than 3 finite samples, left out")
+    warnings = [
+        f"trial {g.names[i]}: fewer than 3 finite samples, left out"
+        for i in np.flatnonzero(n_ok < 3)
+    ]
+    for w in warnings:
+        log.warning(w)
     if not len(idx):
         raise InputError(
             "no trial has 3 or more samples with a finite head orientation", key="trial"
@@ -291,11 +390,7 @@ def trial_measures(
     d = g.dir[rows_k]
     # orientation-only trials: no positions (their position measures are NaN below)
     e = np.where(pos[seg][:, None], g.eye[rows_k], 0.0)
-    dist = opts.get("target_distance_m")
-    comp = bool(compensate and dist and pos.any())
-    m = am.segment_measures(
-        e, d, off, t_s=g.t[rows_k], distance_m=float(dist) if comp else None, measures="all"
-    )
+    m = am.segment_measures(e, d, off, t_s=g.t[rows_k], distance_m=None, measures="all")
     saz, sel = am.direction_angles(d)
     with np.errstate(invalid="ignore", divide="ignore"):
         sel_mean = np.bincount(seg, weights=sel, minlength=len(idx)) / m["n"]
@@ -306,29 +401,40 @@ def trial_measures(
     for k, i in enumerate(idx):
         trial = str(g.names[i])
         meta = tri.get(trial, {})
-        r = {
-            "trial": trial,
-            "subject": str(meta.get(opts["subject"], "")),
-            **{c: meta[c] for c in opts["factors"] if c in meta and c != "subject"},
-            "azimuth_nominal_deg": _num(meta.get(opts["azimuth"])),
-            "elevation_nominal_deg": _num(meta.get(opts["elevation"])),
-            "n": int(m["n"][k]),
-            "n_dropped": int(sizes[i] - n_ok[i]),
-            "adcd_deg": float(m["adcd_deg"][k]),
-            "kappa": float(m["kappa"][k]),
-            "sd_yaw_deg": float(m["sd_yaw_deg"][k]),
-            "sd_pitch_deg": float(m["sd_pitch_deg"][k]),
-            "mean_azimuth_deg": float(m["mean_azimuth_deg"][k]),
-            "mean_elevation_deg": float(m["mean_elevation_deg"][k]),
-            "sample_elevation_mean_deg": float(sel_mean[k]),
-            "azimuth_sectors_visited": int(sectors[k]),
-            "sway_path_m": float(path[k]),
-            "duration_s": float(m["duration_s"][k]),
-        }
-        if comp and pos[k]:
-            r["adcd_compensated_deg"] = float(m["adcd_compensated_deg"][k])
-        rows.append(r)
-    return pd.DataFrame(rows)
+        rows.append(
+            {
+                "trial": trial,
+                "subject": str(meta.get(opts["subject"], "")),
+                **{c: meta[c] for c in opts["factors"] if c in meta and c != "subject"},
+                "azimuth_nominal_deg": _num(meta.get(opts["azimuth"])),
+                "elevation_nominal_deg": _num(meta.get(opts["elevation"])),
+                "n": int(m["n"][k]),
+                "n_dropped": int(sizes[i] - n_ok[i]),
+                "adcd_deg": float(m["adcd_deg"][k]),
+                "kappa": float(m["kappa"][k]),
+                "sd_yaw_deg": float(m["sd_yaw_deg"][k]),
+                "sd_pitch_deg": float(m["sd_pitch_deg"][k]),
+                "mean_azimuth_deg": float(m["mean_azimuth_deg"][k]),
+                "mean_elevation_deg": float(m["mean_elevation_deg"][k]),
+                "sample_elevation_mean_deg": float(sel_mean[k]),
+                "azimuth_sectors_visited": int(sectors[k]),
+                "sway_path_m": float(path[k]),
+                "duration_s": float(m["duration_s"][k]),
+            }
+        )
+    entry = {
+        "grouped": g,
+        "key": key,
+        "trials": trials.copy(),
+        "warnings": warnings,
+        "table": pd.DataFrame(rows),
+        "rows": rows_k,
+        "offsets": off,
+        "pos": pos,
+        "compensated": {},
+    }
+    _MEASURES["entry"] = entry
+    return entry
 
 
 def aiming_trials(table: pd.DataFrame, opts: dict) -> pd.DataFrame:
@@ -380,10 +486,12 @@ def tangent_samples(
 
     With ``compensated`` the components are those of the burn pattern seen from the mean eye
     (:func:`pipeline.measures.aiming.sway_compensation`). At most ``max_per_trial`` evenly
-    spaced samples per trial are kept (``0`` keeps all) - figures do not need more.
+    spaced samples per trial are kept (``0`` keeps all). Each trial goes through the per-trial
+    functions (the statistics of circularity use these values); a figure takes
+    :func:`figure_points`, which computes the same for all trials at once.
     """
-    keep = set(trials_kept)
-    out = []
+    keep = set(str(t) for t in trials_kept)
+    names, ts, yaws, pitches = [], [], [], []
     for trial, (t, e, d) in by_trial(samples).items():
         if trial not in keep:
             continue
@@ -397,21 +505,95 @@ def tangent_samples(
             yaw, pitch, t = c["yaw_deg"], c["pitch_deg"], t[fin]
         else:
             yaw, pitch = am.tangent_angles(d)
-        idx = (
-            np.arange(len(yaw))
-            if not max_per_trial or len(yaw) <= max_per_trial
-            else np.linspace(0, len(yaw) - 1, max_per_trial).round().astype(int)
-        )
-        out.append(
-            pd.DataFrame(
-                {"trial": trial, "t_s": t[idx], "yaw_deg": yaw[idx], "pitch_deg": pitch[idx]}
-            )
-        )
-    return (
-        pd.concat(out, ignore_index=True)
-        if out
-        else pd.DataFrame(columns=["trial", "t_s", "yaw_deg", "pitch_deg"])
+        idx = _subsample(len(yaw), max_per_trial)
+        names.append(np.full(len(idx), trial, dtype=object))
+        ts.append(t[idx])
+        yaws.append(yaw[idx])
+        pitches.append(pitch[idx])
+    if not names:
+        return pd.DataFrame(columns=["trial", "t_s", "yaw_deg", "pitch_deg"])
+    return pd.DataFrame(
+        {
+            "trial": np.concatenate(names),
+            "t_s": np.concatenate(ts),
+            "yaw_deg": np.concatenate(yaws),
+            "pitch_deg": np.concatenate(pitches),
+        }
     )
+
+
+def _subsample(n: int, most: int) -> np.ndarray:
+    """Indices of at most ``most`` evenly spaced of ``n`` rows (all of them for ``most = 0``)."""
+    if not most or n <= most:
+        return np.arange(n)
+    return np.linspace(0, n - 1, most).round().astype(int)
+
+
+def figure_points(
+    samples: pd.DataFrame,
+    trials_kept,
+    max_per_trial: int = 150,
+    compensated: bool = False,
+    distance_m: float | None = None,
+) -> pd.DataFrame:
+    """:func:`tangent_samples` for a figure: the same samples (at most ``max_per_trial`` per
+    trial), computed for all trials at once over the whole columns (:func:`grouped`), the yaw
+    and pitch only of the samples kept. The values agree with :func:`tangent_samples` to
+    rounding (1e-12 relative, tests/test_grouped_measures.py), not bit for bit: matrix
+    products over a trial's rows and over all rows round differently."""
+    g = grouped(samples)
+    keep = set(str(t) for t in trials_kept)
+    want = np.array([str(n) in keep for n in g.names], bool)
+    rows_k, idx, off, _, _, _ = _kept(g, want, bool(compensated))
+    cols = ["trial", "t_s", "yaw_deg", "pitch_deg"]
+    if not len(idx):
+        return pd.DataFrame(columns=cols)
+    n_seg = len(idx)
+    seg = np.repeat(np.arange(n_seg), np.diff(off))
+    t = g.t[rows_k]
+    r = g.dir[rows_k]  # the rows as tangent_angles gets them
+    if compensated:
+        # the burn pattern of each trial (:func:`pipeline.measures.aiming.burn_pattern`),
+        # seen from its mean eye position
+        e = g.eye[rows_k]
+        d = am.as_directions(r)
+        e0 = _seg_sum3(e, seg, n_seg) / np.diff(off)[:, None]
+        target = e0 + float(distance_m) * _seg_mean_direction(r, seg, n_seg)
+        w = target - e0
+        nrm = (w / np.linalg.norm(w, axis=1, keepdims=True))[seg]
+        dn = np.einsum("ij,ij->i", d, nrm)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            s = np.einsum("ij,ij->i", target[seg] - e, nrm) / dn
+        u = e + s[:, None] * d - e0[seg]
+        fin = (dn > 0) & (s > 0) & np.isfinite(u).all(axis=1)
+        r, t, seg = u[fin], t[fin], seg[fin]
+        off = np.r_[0, np.cumsum(np.bincount(seg, minlength=n_seg))].astype(np.int64)
+    m = _seg_mean_direction(r, seg, n_seg)
+    sel = np.concatenate(
+        [off[k] + _subsample(int(off[k + 1] - off[k]), max_per_trial) for k in range(n_seg)]
+    )
+    yaw, pitch = am.tangent_angles(r[sel][:, None, :], center=m[seg[sel]])
+    return pd.DataFrame(
+        {
+            "trial": g.names[idx][seg[sel]].astype(str),
+            "t_s": t[sel],
+            "yaw_deg": yaw[:, 0],
+            "pitch_deg": pitch[:, 0],
+        }
+    )
+
+
+def _seg_sum3(x: np.ndarray, seg: np.ndarray, n_seg: int) -> np.ndarray:
+    """Sums of the rows ``x (N, 3)`` per segment id, in row order."""
+    return np.stack([np.bincount(seg, weights=x[:, k], minlength=n_seg) for k in range(3)], 1)
+
+
+def _seg_mean_direction(x: np.ndarray, seg: np.ndarray, n_seg: int) -> np.ndarray:
+    """:func:`pipeline.measures.aiming.mean_direction` of the rows of each segment (each
+    row normalised once)."""
+    s = _seg_sum3(am.as_directions(x), seg, n_seg)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return s / np.linalg.norm(s, axis=1, keepdims=True)
 
 
 def direction_grid_figure(
@@ -424,22 +606,14 @@ def direction_grid_figure(
     scale_deg: float | None = None,
 ):
     """Panels per marker (rows elevation, columns azimuth): yaw-pitch scatter with the mean
-    ``value`` (degrees) written in each panel (thesis figs. 6.5, 6.6)."""
-    from pipeline.report.style import axis_label, new_figure, save_figure
+    ``value`` (degrees) written in each panel (thesis figs. 6.5, 6.6), all at one scale
+    (:class:`pipeline.report.style.PanelGrid`)."""
+    from pipeline.report.style import PALETTE, PanelGrid, axis_label, save_figure
 
     az = sorted(table["azimuth_nominal_deg"].dropna().unique())
     el = sorted(table["elevation_nominal_deg"].dropna().unique(), reverse=True)
     if not az or not el:
         az, el = [np.nan], [np.nan]
-    fig, axes = new_figure(
-        len(el),
-        len(az),
-        width="double",
-        height_in=1.3 * len(el) + 0.4,
-        squeeze=False,
-        sharex=True,
-        sharey=True,
-    )
     pts = points.merge(table[["trial", "azimuth_nominal_deg", "elevation_nominal_deg"]], on="trial")
     lim = scale_deg
     if lim is None:
@@ -449,34 +623,27 @@ def direction_grid_figure(
             else 1.0
         )
     lim = max(lim, 1e-6) * 1.05
+    grid = PanelGrid(len(el), len(az), lim, width="double", height_in=1.3 * len(el) + 0.4)
+    p_az, p_el = pts["azimuth_nominal_deg"].to_numpy(), pts["elevation_nominal_deg"].to_numpy()
+    t_az, t_el = table["azimuth_nominal_deg"].to_numpy(), table["elevation_nominal_deg"].to_numpy()
+    yaw, pitch = pts["yaw_deg"].to_numpy(float), pts["pitch_deg"].to_numpy(float)
+    values = table[value].to_numpy(float)
     for i, e in enumerate(el):
         for j, a in enumerate(az):
-            ax = axes[i, j]
-            sel = (
-                (pts.azimuth_nominal_deg == a) & (pts.elevation_nominal_deg == e)
-                if np.isfinite(a)
-                else np.ones(len(pts), bool)
-            )
-            ax.scatter(
-                pts.yaw_deg[sel], pts.pitch_deg[sel], s=0.5, alpha=0.3, lw=0, rasterized=True
-            )
-            tsel = (
-                (table.azimuth_nominal_deg == a) & (table.elevation_nominal_deg == e)
-                if np.isfinite(a)
-                else np.ones(len(table), bool)
-            )
-            v = table.loc[tsel, value].mean()
-            ax.set_title(
-                f"({a:g}°, {e:g}°): {v:.3f}°" if np.isfinite(a) else f"{v:.3f}°", fontsize=7
-            )
-            ax.set_xlim(-lim, lim)
-            ax.set_ylim(-lim, lim)
-            ax.set_aspect("equal")
-            if i == len(el) - 1:
-                ax.set_xlabel(axis_label("Yaw", "deg"))
-            if j == 0:
-                ax.set_ylabel(axis_label("Pitch", "deg"))
-    return save_figure(fig, study, name, caption=caption)
+            sel = (p_az == a) & (p_el == e) if np.isfinite(a) else np.ones(len(pts), bool)
+            grid.scatter(i, j, yaw[sel], pitch[sel])
+            tsel = (t_az == a) & (t_el == e) if np.isfinite(a) else np.ones(len(table), bool)
+            v = float(np.nanmean(values[tsel])) if np.isfinite(values[tsel]).any() else np.nan
+            grid.title(i, j, f"({a:g}°, {e:g}°): {v:.3f}°" if np.isfinite(a) else f"{v:.3f}°")
+    grid.finish(
+        axis_label("Yaw", "deg"),
+        axis_label("Pitch", "deg"),
+        s=0.5,
+        alpha=0.3,
+        lw=0,
+        color=PALETTE[0],
+    )
+    return save_figure(grid.fig, study, name, caption=caption)
 
 
 def box_figure(

@@ -182,7 +182,7 @@ def run(study, params: dict, inputs) -> AnalysisResult:
                 est[f"precision_{key}_deg"] = m
                 est[f"precision_{key}_ci_low_deg"] = lo
                 est[f"precision_{key}_ci_high_deg"] = hi
-        pts = A.tangent_samples(samples, dt["trial"]) if opts["figures"] else None
+        pts = A.figure_points(samples, dt["trial"]) if opts["figures"] else None
         figs += A.figure(
             opts,
             A.direction_grid_figure,

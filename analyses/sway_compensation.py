@@ -172,7 +172,7 @@ def run(study, params: dict, inputs) -> AnalysisResult:
         )
     figs = []
     pts = (
-        A.tangent_samples(samples, dt["trial"], compensated=True, distance_m=dist)
+        A.figure_points(samples, dt["trial"], compensated=True, distance_m=dist)
         if opts["figures"]
         else None
     )

@@ -450,3 +450,33 @@ def test_hmd_to_hud_sway_path_ratio_from_the_hud_results(project):
     want = np.mean([truth[truth.viewing == k].sp_mm.mean() / v for k, v in hud.items()])
     assert res.estimates["hmd_to_hud_sway_path_ratio"] == pytest.approx(want, rel=1e-9)
     assert any("hud-boresight" in i["path"] for i in res.inputs)
+
+
+def test_load_shares_one_table_per_version_of_the_files(project):
+    """Analyses of one process that read the same files get one table: each its own shallow
+    copy (the same column memory; a column one adds is not seen by the next) with the same
+    provenance as a fresh read; a rewritten eye.parquet is read again."""
+    from analyses import _aiming as A
+    from pipeline.contract import Inputs
+
+    make_study(project, subjects=2, azimuths=(0,), elevations=(0,), reps=1, duration_s=4.0)
+    st = load_study("aim")
+    opts = {"forward": "y"}
+    A._LOADED.clear()
+    s1, t1, p1 = A.load(Inputs(st, ["ingested", "preprocessed"]), opts)
+    s2, t2, p2 = A.load(Inputs(st, ["ingested", "preprocessed"]), opts)
+    assert s1 is not s2 and np.shares_memory(s1["t_s"].to_numpy(), s2["t_s"].to_numpy())
+    assert p1 == p2 and {r["path"] for r in p1} == {
+        "ingested/trials.parquet",
+        "preprocessed/eye.parquet",
+    }
+    s1["extra"] = 1.0
+    t1["subject"] = "x"
+    s3, t3, _ = A.load(Inputs(st, ["ingested", "preprocessed"]), opts)
+    assert "extra" not in s3.columns and (t3["subject"] != "x").all()
+    eye = pd.read_parquet(paths.preprocessed_dir("aim") / "eye.parquet")
+    eye["eye_x_m"] += 0.5
+    write_parquet(eye, paths.preprocessed_dir("aim") / "eye.parquet", provenance(stage="test"))
+    s4, _, p4 = A.load(Inputs(st, ["ingested", "preprocessed"]), opts)
+    assert p4 != p1
+    np.testing.assert_allclose(s4["eye_x_m"].to_numpy(), s2["eye_x_m"].to_numpy() + 0.5)

@@ -318,3 +318,69 @@ def test_sectors_visited_follow_the_histogram_bin_rule():
         for s in range(2)
     ]
     assert list(got) == ref == [3, 2]
+
+
+@pytest.mark.parametrize("compensated", [False, True])
+@pytest.mark.parametrize("most", [0, 25])
+def test_figure_points_equal_the_per_trial_tangent_samples(compensated, most):
+    """figure_points (all trials at once) against tangent_samples, which calls the public
+    per-trial functions (tangent_angles, sway_compensation) on each trial: the same samples in
+    the same order, yaw and pitch equal to rounding; a trial outside the list is left out."""
+    from analyses import _aiming as A
+
+    tr = _aiming_trials(seed=21, n_trials=5)
+    samples = _samples_table(tr, shuffle_seed=4)
+    keep = [r[0] for r in tr if r[0] != "t03"]
+    kw = {"max_per_trial": most, "compensated": compensated, "distance_m": 3.0}
+    ref = A.tangent_samples(samples, keep, **kw)
+    got = A.figure_points(samples, keep, **kw)
+    assert "t03" not in set(got["trial"]) and len(ref) > 0
+    assert list(got["trial"]) == list(ref["trial"])
+    np.testing.assert_array_equal(got["t_s"], ref["t_s"])
+    for c in ("yaw_deg", "pitch_deg"):  # degrees, spread about 0.2
+        np.testing.assert_allclose(got[c], ref[c], rtol=RTOL, atol=1e-12)
+    if most:
+        assert got.groupby("trial").size().max() == most
+
+
+def test_trial_measures_kept_for_the_same_table_only(monkeypatch):
+    """The analyses of one run measure the trials once: a second call on the same table (or a
+    shallow copy, as analyses._aiming.load hands out) takes the kept table, the compensated
+    ADCD is added when first asked for and equals the one measured with the rest; a table
+    whose direction column changed is measured again."""
+    from analyses import _aiming as A
+
+    tr = _aiming_trials(seed=13, n_trials=4)
+    samples = _samples_table(tr)
+    samples["trial"] = samples["trial"].astype("category")  # as load gives it
+    trials = pd.DataFrame({"trial": [r[0] for r in tr], "subject": ["01", "02"] * 2})
+    opts = {
+        "subject": "subject",
+        "azimuth": "azimuth_deg",
+        "elevation": "elevation_deg",
+        "factors": ["subject"],
+        "target_distance_m": 3.0,
+    }
+    calls = []
+    real = am.segment_measures
+    monkeypatch.setattr(am, "segment_measures", lambda *a, **k: calls.append(k) or real(*a, **k))
+    plain = A.trial_measures(samples, trials, opts, compensate=False)
+    comp = A.trial_measures(samples.copy(deep=False), trials.copy(), opts, compensate=True)
+    assert len(calls) == 2 and calls[1]["measures"] == "adcd"  # the base table was kept
+    again = A.trial_measures(samples.copy(deep=False), trials, opts, compensate=True)
+    assert len(calls) == 2
+    pd.testing.assert_frame_equal(comp, again, check_exact=True)
+    pd.testing.assert_frame_equal(comp.drop(columns="adcd_compensated_deg"), plain)
+    for i, (_, _, e, d) in enumerate(tr):
+        ok = np.isfinite(d).all(1) & np.isfinite(e).all(1)
+        assert comp["adcd_compensated_deg"][i] == pytest.approx(
+            am.sway_compensation(e[ok], d[ok], distance_m=3.0), rel=RTOL
+        )
+    # a caller's edit of its copy is never seen by the next caller
+    mine = A.trial_measures(samples, trials, opts, compensate=False)
+    mine["adcd_deg"] = 0.0
+    assert (A.trial_measures(samples, trials, opts, compensate=False)["adcd_deg"] > 0).all()
+    changed = samples.copy(deep=False)
+    changed["dir_x"] = changed["dir_x"] + 1e-3
+    other = A.trial_measures(changed, trials, opts, compensate=False)
+    assert len(calls) == 3 and not np.allclose(other["adcd_deg"], plain["adcd_deg"], rtol=1e-9)
