@@ -173,3 +173,24 @@ def test_reprojection_rms_blocks_equal_one_block():
     blocked = mc.reprojection_rms(P, X, x)  # 600 cases: three blocks
     assert X.shape[0] > mc._RMS_BLOCK
     assert np.array_equal(blocked, mc._reprojection_rms(P, X, x))
+
+
+def test_cell_statistics_with_missing_values_equal_nan_functions():
+    # reference: numpy's nan-aware functions on the whole array (rows without NaN, rows of
+    # NaN only, rows with some NaN and rows of zeros all present)
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(6, 2, 50, 3))
+    a[0, :, ::5, 1] = np.nan
+    a[1, :, :, 2] = np.nan
+    a[2, 0, ::3, 0] = np.inf
+    a[3] = np.round(a[3])
+    a[4, 1] = 0.0
+    s = mc._stats(a, axis=2)
+    b = np.moveaxis(np.where(np.isfinite(a), a, np.nan), 2, -1)
+    with np.errstate(all="ignore"), pytest.warns(RuntimeWarning):
+        q = np.nanpercentile(b, [25, 50, 75], axis=-1)
+        var = np.nanvar(b, axis=-1, ddof=1)
+    for got, ref in ((s["median"], q[1]), (s["iqr"], q[2] - q[0]), (s["variance"], var)):
+        assert np.array_equal(got, ref, equal_nan=True)
+        assert np.array_equal(np.signbit(got), np.signbit(ref))
+    assert np.array_equal(s["n_finite"], np.isfinite(b).sum(axis=-1))

@@ -709,7 +709,15 @@ def _stats(a: np.ndarray, axis: int) -> dict:
             mean = a.mean(axis=-1)
         else:
             a = np.where(fin, a, np.nan)
-            q25, q50, q75 = np.nanpercentile(a, [25, 50, 75], axis=-1)
+            # nanpercentile takes every row through a Python loop once any value is NaN; a
+            # row without NaN gives np.percentile's numbers there, a row of NaNs NaN
+            q25, q50, q75 = q = np.full((3,) + a.shape[:-1], np.nan)
+            whole, empty = fin.all(axis=-1), ~fin.any(axis=-1)
+            if whole.any():
+                q[:, whole] = percentiles(a[whole])
+            part = ~(whole | empty)
+            if part.any():
+                q[:, part] = np.nanpercentile(a[part], [25, 50, 75], axis=-1)
             var = np.nanvar(a, axis=-1, ddof=1)
             mean = np.nanmean(a, axis=-1)
         return {
