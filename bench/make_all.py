@@ -50,6 +50,8 @@ DONE_STAGE = re.compile(
 )
 
 STAGES: list = []  # (study, stage, seconds) of the last timed run
+#: the runner's line after a run with worker processes
+WORKERS_LINE = re.compile(r"^\d+ worker process\(es\) ran stages: (?P<cpu>[\d.]+) CPU s")
 CPU = [0.0]  # CPU seconds (user + system) of the last timed run and its workers
 
 
@@ -68,16 +70,20 @@ def timed_run(root: Path, args: list[str]) -> tuple[float, int, str]:
         bufsize=1,
     )
     lines = []
+    workers_cpu = 0.0
     STAGES.clear()
     for line in p.stderr:
         lines.append(line)
         m = DONE_STAGE.match(line.strip())
         if m:
             STAGES.append((m["study"], m["stage"], float(m["s"])))
+        w = WORKERS_LINE.match(line.strip())
+        if w:  # forked by the fork server, they are not this process's children
+            workers_cpu += float(w["cpu"])
     rc = p.wait()
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    CPU[0] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    CPU[0] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime) + workers_cpu
     return wall, rc, "".join(lines)
 
 

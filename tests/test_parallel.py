@@ -134,11 +134,13 @@ def test_default_jobs(monkeypatch):
 # --------------------------------------------------------------------------- end to end
 
 
-def _children(pid: int) -> set[int]:
+def _descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (children, their children, ...), from /proc."""
     out: set[int] = set()
     for task in Path(f"/proc/{pid}/task").glob("*"):
         with contextlib.suppress(OSError), open(task / "children") as f:
-            out |= {int(x) for x in f.read().split()}
+            for c in (int(x) for x in f.read().split()):
+                out |= {c} | _descendants(c)
     return out
 
 
@@ -169,17 +171,23 @@ def test_two_jobs_killed_and_resumed_write_the_bytes_of_one(tmp_path, monkeypatc
     )
     assert proc.stderr is not None
     workers: set[int] = set()
+    tree: set[int] = set()
     deadline = time.monotonic() + 120
+    # the workers are the processes forked by the fork server (the grandchildren)
     while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
-        workers |= _children(proc.pid)
+        kids = _descendants(proc.pid)
+        workers |= {p for p in kids if any(p in _descendants(k) for k in kids)}
+        tree |= kids
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert len(workers) == 2  # it had started its two workers
+    everything = workers | tree
     deadline = time.monotonic() + 10
-    while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+    while any(_alive(p) for p in everything) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not any(_alive(p) for p in workers)
+    left = {p: Path(f"/proc/{p}/cmdline").read_bytes()[:200] for p in everything if _alive(p)}
+    assert left == {}  # workers, fork server, resource tracker
 
     monkeypatch.setenv("BORESIGHT_ROOT", str(root))
     clear_caches()  # this process scanned the code for the other root

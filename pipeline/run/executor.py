@@ -256,6 +256,7 @@ class Outcome:
     written_abs: list = field(default_factory=list)  #: every file written (absolute)
     hashes: dict = field(default_factory=dict)  #: hash-cache records of written files
     process: int = field(default_factory=os.getpid)  #: the process that ran it
+    process_cpu_s: float = 0.0  #: a worker's CPU seconds since it started, at the stage's end
 
 
 def execute(st: Study, stage: Stage, cache: HashCache, failures: dict) -> Outcome:

@@ -23,10 +23,12 @@ runs them in the main process and starts no worker.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
+import resource
+import select
 import signal
+import threading
 import time
 from collections.abc import Iterable
 
@@ -129,21 +131,49 @@ def width(plans: list[Plan], deps: dict[Node, set[Node]]) -> int:
 _WORKER: dict = {}
 
 
-def _init_worker(root: str, level: int, parent: int) -> None:
+#: imported once by the fork server, so every worker starts with them (not each its own)
+PRELOAD = [
+    "numpy",
+    "pandas",
+    "pyarrow.parquet",
+    "scipy.stats",
+    "pipeline.report.style",
+    "pipeline.run.executor",
+    "analyses",
+]
+
+
+def _init_worker(root: str, level: int, run_pid: int) -> None:
     """A worker dies with the run that started it, logs like it and ignores Ctrl-C (the main
     process stops the run)."""
-    with contextlib.suppress(Exception):  # Linux only: PR_SET_PDEATHSIG = 1
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)
-    if os.getppid() != parent:  # the run ended before the signal was set
-        os._exit(1)
+    threading.Thread(target=_end_with, args=(run_pid,), daemon=True).start()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ["BORESIGHT_ROOT"] = root
     from ..log import setup_logging
 
     setup_logging(quiet=level > logging.INFO)
     logging.getLogger("boresight").setLevel(level)
+
+
+def _end_with(run_pid: int) -> None:
+    """End this process as soon as ``run_pid`` has ended (however it ended: killed too), so no
+    worker goes on writing into a study whose lock its run no longer holds. The worker's
+    parent is the fork server, which outlives the run while a worker holds its pipe."""
+    try:
+        fd = os.pidfd_open(run_pid)  # Linux 5.3: readable once the process has ended
+    except (AttributeError, OSError):
+        fd = None
+    if fd is not None:
+        select.select([fd], [], [])
+        os._exit(3)
+    while True:  # no pidfd: look every 0.2 s
+        try:
+            os.kill(run_pid, 0)
+        except ProcessLookupError:
+            os._exit(3)
+        except OSError:
+            pass
+        time.sleep(0.2)
 
 
 def _run_in_worker(study: str, sname: str, overrides: dict, failures: dict) -> Outcome:
@@ -164,6 +194,8 @@ def _run_in_worker(study: str, sname: str, overrides: dict, failures: dict) -> O
             studies.pop(next(iter(studies)))
     st, stages = studies[key]
     out = execute(st, stages[sname], cache, failures)
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    out.process_cpu_s = ru.ru_utime + ru.ru_stime  # this worker's, since it started
     # the hashes of what it wrote, so the main process need not read those files again
     out.hashes = {k: cache.table[k] for k in out.written_abs if k in cache.table}
     return out
@@ -194,6 +226,7 @@ def run_plans(
 
     bar = progress(total=len(deps), desc="studies", unit="stage")
     pool = None
+    worker_cpu: dict[int, float] = {}  # worker -> its CPU seconds at its last stage's end
 
     def finish(n: Node) -> None:
         finished.add(n)
@@ -242,11 +275,16 @@ def run_plans(
                 if pending and not ready:  # only a cycle of studies reading each other
                     _break_cycle(pending, deps, finished, rank)
                 continue
-            _wait_any(running, cache, by_name, finish)
+            _wait_any(running, cache, by_name, finish, worker_cpu)
     finally:
         bar.close()
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
+    if worker_cpu:
+        log.info(
+            f"{len(worker_cpu)} worker process(es) ran stages: "
+            f"{sum(worker_cpu.values()):.1f} CPU s (user + system)"
+        )
 
 
 def _break_cycle(pending: set, deps: dict, finished: set, rank: dict) -> None:
@@ -265,15 +303,20 @@ def _pool(jobs: int):
     from .. import paths
 
     level = logging.getLogger("boresight").getEffectiveLevel()
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(PRELOAD)
+    else:  # no fork server (Windows, macOS without it): fresh interpreters
+        ctx = mp.get_context("spawn")
     return cf.ProcessPoolExecutor(
         max_workers=jobs,
-        mp_context=mp.get_context("spawn"),
+        mp_context=ctx,
         initializer=_init_worker,
         initargs=(str(paths.root()), level, os.getpid()),
     )
 
 
-def _wait_any(running: dict, cache: HashCache, by_name: dict, finish) -> None:
+def _wait_any(running: dict, cache: HashCache, by_name: dict, finish, worker_cpu: dict) -> None:
     """Wait for at least one running stage and record what it gave."""
     import concurrent.futures as cf
 
@@ -287,6 +330,8 @@ def _wait_any(running: dict, cache: HashCache, by_name: dict, finish) -> None:
             msg = f"{type(e).__name__} in the worker process: {e}"
             log.error(f"{n[0]}: {n[1]} failed: {msg}")
             o = Outcome(f"failed: {msg}", msg)
+        if o.process_cpu_s:
+            worker_cpu[o.process] = max(worker_cpu.get(o.process, 0.0), o.process_cpu_s)
         for k, rec in o.hashes.items():
             cache.table[k] = rec
             cache.dirty = True
