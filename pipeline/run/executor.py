@@ -393,12 +393,7 @@ def run_all(
                     )
                     ran = True
                 except BoresightError as e:
-                    if len(names) == 1:
-                        raise
-                    log.error(f"{n}: {e}")
-                    r = StudyRun(n)
-                    r.failures["study"] = str(e)
-                    runs.append(r)
+                    runs.append(_refused(n, e, names))
         from ..report.html import render_index
 
         render_index()
@@ -416,6 +411,16 @@ def run_all(
     return runs
 
 
+def _refused(name: str, e: BoresightError, names: list[str]) -> StudyRun:
+    """The run of a study refused before its stages (re-raised when it is the only one)."""
+    if len(names) == 1:
+        raise e
+    log.error(f"{name}: {e}")
+    r = StudyRun(name)
+    r.failures["study"] = str(e)
+    return r
+
+
 def _run_together(names, only, force, overrides, wait, cache: HashCache, jobs: int):
     """The studies' locks are taken in ``names`` order (two runs of ``--all --wait`` cannot
     wait for each other) and held until every stage has finished."""
@@ -431,12 +436,7 @@ def _run_together(names, only, force, overrides, wait, cache: HashCache, jobs: i
                 clean_temp(st.name)
                 plan = _plan(st, only, force, cache, overrides)
             except BoresightError as e:
-                if len(names) == 1:
-                    raise
-                log.error(f"{n}: {e}")
-                r = StudyRun(n)
-                r.failures["study"] = str(e)
-                runs.append(r)
+                runs.append(_refused(n, e, names))
                 continue
             plans.append(plan)
             runs.append(plan.out)
