@@ -31,8 +31,11 @@ Then, in the same run, :func:`pipeline.measures.sway.sway_measures` alone on ``-
 * batched: one call on the planar ``(x, y)`` arrays, and one on the interleaved array;
 * the peak of the temporaries of the batched call (tracemalloc, the outputs excluded) as a
   multiple of the input's size;
-* openbalance and micromotion are timed only when installed (never a dependency); no adapter
-  to their APIs is written here, so an installed one is reported, not timed.
+* openbalance and micromotion, when installed (never a dependency), one call per ``(N, 2)``
+  trial: openbalance's path length and sway areas (its areas include a convex hull, which
+  Boresight does not compute), micromotion's path length, 95 % ellipse area and sway geometry;
+  each one's sway path on the first trial is printed against Boresight's, and the last line
+  gains ``<peer>_vs_batched=<its time / the batched planar call's>``.
 
 Each timing is the median of ``--repeat`` runs (default 3). The last line printed is::
 
@@ -189,6 +192,7 @@ def run(n_subjects: int, n_trials: int, workers: int) -> tuple[float, float, int
 def sway_batch(n_trials: int, repeat: int) -> dict:
     """Median seconds of the per-trial loop and of the batched calls, and the peak of the
     batched call's temporaries over the input size (see the module docstring)."""
+    import importlib.metadata
     import importlib.util
     import statistics
     import tracemalloc
@@ -222,17 +226,49 @@ def sway_batch(n_trials: int, repeat: int) -> dict:
     tracemalloc.stop()
     outputs = sum(v.nbytes for v in res.values())
     out["temporaries_vs_input"] = max(peak - outputs, 0) / (xs.nbytes + ys.nbytes)
-    for peer in ("openbalance", "micromotion"):
-        spec = importlib.util.find_spec(peer)
+    fs = 1000.0
+    for peer, make in (("openbalance", _openbalance), ("micromotion", _micromotion)):
+        if importlib.util.find_spec(peer) is None:
+            print(f"  {peer}: not installed, skipped (never a dependency)")
+            continue
+        fn, what, path_of = make(fs)
+        # the same sway path as Boresight's on the first trial, or the comparison is void
+        ours = float(sway_measures((xs[:1], ys[:1]), fs)["sway_path"][0])
+        rel = abs(path_of(inter[0]) - ours) / ours
+        out[peer] = timed(lambda fn=fn: [fn(tr) for tr in inter])
         print(
-            f"  {peer}: "
-            + (
-                "not installed, skipped"
-                if spec is None
-                else "installed; not timed (no adapter to its API in this script)"
-            )
+            f"  {peer} {importlib.metadata.version(peer)}: {out[peer]:.2f} s for {what}, one call "
+            f"per trial; its sway path on trial 0 differs from Boresight's by {rel:.1e} (relative)"
         )
     return out
+
+
+def _openbalance(fs: float):
+    """openbalance's path length and its sway areas (95 % prediction ellipse, confidence
+    circle and the convex hull, which it computes together; Boresight has no hull)."""
+    from openbalance import Trial
+    from openbalance.processing.kinematics import calculate_path_length, calculate_sway_areas
+
+    def one(tr):
+        t = Trial(tr, fs, ["x", "y"])
+        t.parameters["COP_x"], t.parameters["COP_y"] = tr[:, 0], tr[:, 1]
+        calculate_sway_areas(calculate_path_length(t))
+        return t.parameters
+
+    what = "path length, ellipse, circle and hull areas"
+    return one, what, lambda tr: float(one(tr)["Path_Length"])
+
+
+def _micromotion(fs: float):
+    """micromotion's path length, 95 % ellipse area and sway geometry (principal axis,
+    dispersion): the descriptors Boresight computes."""
+    from micromotion.posture import ellipse_area_95, path_length, sway_geometry
+
+    def one(tr):
+        return path_length(tr, fs), ellipse_area_95(tr), sway_geometry(tr)
+
+    what = "path length, 95 % ellipse area, sway geometry"
+    return one, what, lambda tr: float(path_length(tr, fs)["path"])
 
 
 def main() -> None:
@@ -268,6 +304,12 @@ def main() -> None:
         f"{sb['temporaries_vs_input']:.3f}x the input (targets: <= 0.5x the loop, <= 1.5x)"
     )
     tail = f"batched_vs_loop={ratio:.2f} temporaries_vs_input={sb['temporaries_vs_input']:.3f}"
+    for peer in ("openbalance", "micromotion"):
+        if peer in sb:
+            speedup = sb[peer] / sb["batched_planar"]
+            goal = " (target >= 4x)" if peer == "openbalance" else ""
+            print(f"  batched planar is {speedup:.1f}x faster than {peer}{goal}")
+            tail += f" {peer}_vs_batched={speedup:.1f}"
     if a.sway_only:
         print(tail)
         return
