@@ -196,6 +196,8 @@ def _fig_accuracy(study, pts, per_dir, caption):
 
 
 def _fig_labels(study, pts, tab, a, e, rep, caption):
+    from matplotlib.colors import to_rgba_array
+
     from pipeline.report.style import axis_label, level_colors, new_figure, save_figure
 
     s = pts[(pts.azimuth_nominal_deg == a) & (pts.elevation_nominal_deg == e)]
@@ -203,26 +205,24 @@ def _fig_labels(study, pts, tab, a, e, rep, caption):
     subs = sorted(t["subject"].unique())
     col = level_colors(subs)
     fig, ax = new_figure(width="single", height_in=3.2)
-    for _, r in t.iterrows():
-        ss = s[s.trial == r.trial]
-        ax.scatter(
-            ss.yaw_offset_deg,
-            ss.pitch_offset_deg,
-            s=0.5,
-            alpha=0.3,
-            lw=0,
-            color=col[r.subject],
-            rasterized=True,
-        )
-        lab = f"{r.subject}:{r[rep]}" if rep in t.columns else str(r.subject)
-        ax.annotate(
-            lab,
-            (r.yaw_offset_deg, r.pitch_offset_deg),
-            fontsize=6,
-            color=col[r.subject],
-            ha="center",
-            va="center",
-        )
+    # every dataset's points, dataset after dataset (the later on top), in one scatter
+    at = {tr: k for k, tr in enumerate(t["trial"])}
+    order = s["trial"].map(at)
+    s = s.assign(_k=order).dropna(subset=["_k"]).sort_values("_k", kind="stable")
+    subject_of = dict(zip(t["trial"], t["subject"]))
+    ax.scatter(
+        s.yaw_offset_deg,
+        s.pitch_offset_deg,
+        s=0.5,
+        alpha=0.3,
+        lw=0,
+        color=to_rgba_array([col[subject_of[tr]] for tr in s["trial"]]),
+        rasterized=True,
+    )
+    reps = t[rep] if rep in t.columns else [None] * len(t)
+    for sub, rp, y, p in zip(t["subject"], reps, t["yaw_offset_deg"], t["pitch_offset_deg"]):
+        lab = f"{sub}:{rp}" if rep in t.columns else str(sub)
+        ax.annotate(lab, (y, p), fontsize=6, color=col[sub], ha="center", va="center")
     ax.plot(0, 0, "+", color="red", markersize=9, mew=1.5)
     ax.set_xlabel(axis_label("Yaw offset", "deg"))
     ax.set_ylabel(axis_label("Pitch offset", "deg"))
@@ -256,7 +256,7 @@ def run(study, params: dict, inputs) -> AnalysisResult:
             )
         rot[key if isinstance(key, tuple) else (key,)] = r
     sm = A.by_trial(samples)
-    rows, pts = [], []
+    rows, pts = [], {k: [] for k in ("trial", az, el, "yaw_offset_deg", "pitch_offset_deg")}
     for key, ref in rot.items():
         sel = table.copy()
         for c, v in zip(group, key):
@@ -280,19 +280,15 @@ def run(study, params: dict, inputs) -> AnalysisResult:
             )
             idx = np.linspace(0, len(d) - 1, min(len(d), 150)).round().astype(int)
             sa, se = am.direction_angles(d[idx])
-            pts.append(
-                pd.DataFrame(
-                    {
-                        "trial": tr.trial,
-                        az: tr[az],
-                        el: tr[el],
-                        "yaw_offset_deg": sa - tr[az],
-                        "pitch_offset_deg": se - tr[el],
-                    }
-                )
-            )
+            pts["trial"].append(np.full(len(idx), tr.trial, dtype=object))
+            pts[az].append(np.full(len(idx), tr[az], dtype=float))
+            pts[el].append(np.full(len(idx), tr[el], dtype=float))
+            pts["yaw_offset_deg"].append(sa - tr[az])
+            pts["pitch_offset_deg"].append(se - tr[el])
     tab = pd.DataFrame(rows)
-    pts = pd.concat(pts, ignore_index=True)
+    # the samples drawn (150 per dataset): the scatter of figs. 6.8-6.9 and the principal
+    # component of each direction
+    pts = pd.DataFrame({k: np.concatenate(v) for k, v in pts.items()})
     per_dir = []
     for (a, e), g in tab.groupby([az, el], sort=True):
         p = pts[(pts[az] == a) & (pts[el] == e)]
