@@ -200,7 +200,9 @@ def _plan(st: Study, only, force, cache: HashCache, overrides) -> Plan:
     # a misspelt or mistyped parameter is refused before anything is computed (only the
     # analyses that will run are checked: the others ran with this study.toml and code)
     states = dict(stage_states(st, stages, cache))
-    todo = [s for s, why in states.items() if s in forced or why != "up to date"]
+    # (with --only, the stale analyses outside its closure do not run: not checked, not
+    # imported)
+    todo = [s for s in order if s in forced or states[s] != "up to date"]
     problems = check_parameters(
         st, overrides, only=[s.split(":", 1)[1] for s in todo if s.startswith("analysis:")]
     )
