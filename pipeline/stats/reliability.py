@@ -211,22 +211,7 @@ def reliability(
             "p": float(r["pval"]),
             "label": icc_label(float(r["ICC"])),
         }
-    ci = _intervals(ms, {lb: v["icc"] for lb, v in rows.items()}, float(ci_level))
-    for lb, (lo, hi) in ci.items():
-        rows[lb]["ci_low"], rows[lb]["ci_high"] = float(lo), float(hi)
-    cols = ["form", "icc", "ci_low", "ci_high", "F", "df1", "df2", "p", "label"]
-    sem = math.sqrt(max(ms["ms_error"], 0.0))
-    return {
-        "icc": pd.DataFrame(list(rows.values()))[cols],
-        "sem": sem,
-        "mdc95": 1.96 * math.sqrt(2) * sem,
-        "n": int(n),
-        "k": int(k),
-        "n_dropped": int(dropped),
-        "mean_squares": ms,
-        "dv": dv,
-        "ci_level": float(ci_level),
-    }
+    return _summary(rows, ms, n, k, dropped, dv, ci_level)
 
 
 def reliabilities(
@@ -329,22 +314,7 @@ def _result(dv, w, dropped, forms, F, df1, df2, p, ci_level) -> dict:
         }
         for label, v in forms.items()
     }
-    ci = _intervals(ms, {lb: v["icc"] for lb, v in rows.items()}, float(ci_level))
-    for lb, (lo, hi) in ci.items():
-        rows[lb]["ci_low"], rows[lb]["ci_high"] = float(lo), float(hi)
-    cols = ["form", "icc", "ci_low", "ci_high", "F", "df1", "df2", "p", "label"]
-    sem = math.sqrt(max(ms["ms_error"], 0.0))
-    return {
-        "icc": pd.DataFrame(list(rows.values()))[cols],
-        "sem": sem,
-        "mdc95": 1.96 * math.sqrt(2) * sem,
-        "n": int(n),
-        "k": int(k),
-        "n_dropped": int(dropped),
-        "mean_squares": ms,
-        "dv": dv,
-        "ci_level": float(ci_level),
-    }
+    return _summary(rows, ms, n, k, dropped, dv, ci_level)
 
 
 def reliability_tests(rel: dict, name: str, unit: str = "") -> list[TestResult]:
@@ -453,3 +423,25 @@ def equivalence(
         note=f"margin ±{margin:g} in the unit of {dv}; alpha = {alpha:g}; unit of analysis: "
         f"subject (N = {n}); {verdict}",
     )
+
+
+def _summary(rows: dict, ms: dict, n, k, dropped, dv, ci_level) -> dict:
+    """The result of :func:`reliability` from its ICC rows (form -> icc, F, df1, df2, p,
+    label) and mean squares: each form's interval (McGraw & Wong), the SEM sqrt(MS_error) and
+    MDC95 = 1.96 sqrt(2) SEM."""
+    ci = _intervals(ms, {lb: v["icc"] for lb, v in rows.items()}, float(ci_level))
+    for lb, (lo, hi) in ci.items():
+        rows[lb]["ci_low"], rows[lb]["ci_high"] = float(lo), float(hi)
+    cols = ["form", "icc", "ci_low", "ci_high", "F", "df1", "df2", "p", "label"]
+    sem = math.sqrt(max(ms["ms_error"], 0.0))
+    return {
+        "icc": pd.DataFrame(list(rows.values()))[cols],
+        "sem": sem,
+        "mdc95": 1.96 * math.sqrt(2) * sem,
+        "n": int(n),
+        "k": int(k),
+        "n_dropped": int(dropped),
+        "mean_squares": ms,
+        "dv": dv,
+        "ci_level": float(ci_level),
+    }
