@@ -326,14 +326,17 @@ def _spaam_residuals(root: Path, name: str):
     return out
 
 
-@pytest.mark.parametrize("name,target", [("spaam-patterns", 4.3)])
+@pytest.mark.parametrize("name,target", [("spaam-patterns", 4.3), ("spaam-patterns", 1.7)])
 def test_spaam_alignment_noise(tmp_path, monkeypatch, name, target):
-    # thesis 6.7.2: alignment noise 4.3 px standing (Paper VI), as the RMS Euclidean
-    # registration error on the image plane (thesis 5.1), stated ("scaled" alignment model;
-    # seated-spaam builds its error from the sway instead: tests/test_spaam_pointing.py). Per
-    # axis the SD is target / sqrt(2); the SE of an SD estimate from N values is sd / sqrt(2 N).
+    # the "scaled" alignment model: the stated registration error, as the RMS Euclidean
+    # error on the image plane (thesis 5.1); 4.3 px standing, 1.7 px seated (thesis 6.7.2).
+    # The default studies build theirs from the sway instead (alignment_model = "pointing",
+    # tests/test_spaam_pointing.py). Per axis the SD is target / sqrt(2); the SE of an SD
+    # estimate from N values is sd / sqrt(2 N).
     monkeypatch.setenv("BORESIGHT_ROOT", str(tmp_path))
-    simulate_study(_study(name))
+    spaam = copy.deepcopy(load_study(REPO / "studies" / name).config["simulate"]["spaam"])
+    spaam.update(alignment_model="scaled", alignment_sd_px=target)
+    simulate_study(_study(name, sim={"spaam": spaam}))
     res = np.concatenate([r for _, r, _, _ in _spaam_residuals(tmp_path, name)])
     rms = np.sqrt(np.mean((res**2).sum(axis=1)))
     sd_axis = target / np.sqrt(2)

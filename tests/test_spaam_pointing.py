@@ -10,6 +10,7 @@ closed-form expectation f^2 E|d_perp|^2 E[1/Z^2].
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -51,18 +52,32 @@ def _cfg(latency=0.25, jitter=0.0) -> dict:
 
 
 def test_press_sway_is_the_trajectory_moved_on_by_the_latency():
-    t = np.array([0.0, 7.3, 15.1, 22.8])
+    t = np.array([0.0, 7.3, 15.1041, 22.8])
     d = _press_sway(np.random.default_rng(8), _cfg(), t, 0.25)
     # the same draws by hand: amplitude factor exp(0) = 1, rate 0.25 Hz, then the trajectory
+    # at 120 Hz; the press arrives 0.25 s after each aligned moment and the tracker's latest
+    # sample then is recorded, floor((t + 0.25) 120); the aligned position is interpolated
     rng = np.random.default_rng(8)
     rng.standard_normal(), rng.standard_normal()
-    n = math.ceil(22.8 * 120) + 30 + 2
+    j = [math.floor((ti + 0.25) * 120) for ti in t]
     p = sway_trajectories(
-        [rng], n, 120.0, SwayModel.from_config(SWAY), np.ones(1), np.ones(1), np.full(1, 0.25)
+        [rng],
+        j[-1] + 2,
+        120.0,
+        SwayModel.from_config(SWAY),
+        np.ones(1),
+        np.ones(1),
+        np.full(1, 0.25),
     )[0]
-    i = np.round(t * 120).astype(int)
-    assert np.allclose(d, p[i + 30] - p[i], atol=1e-15)
-    assert np.abs(_press_sway(np.random.default_rng(8), _cfg(), t, 0.0)).max() == 0.0
+    for k, ti in enumerate(t):
+        i = math.floor(ti * 120)
+        w = ti * 120 - i
+        assert np.allclose(d[k], p[j[k]] - ((1 - w) * p[i] + w * p[i + 1]), atol=1e-15)
+    # 15.1041 s lies 0.49 samples past sample 1812: recorded sample 1842, 29.51 samples on
+    assert j[2] == 1842
+    # no latency, aligned on a sample: nothing moves
+    zero = _press_sway(np.random.default_rng(8), _cfg(), np.array([0.0, 2.0, 4.5]), 0.0)
+    assert np.abs(zero).max() == 0.0
 
 
 def test_pointing_error_is_the_sway_across_the_line_of_sight_over_depth():
@@ -106,3 +121,33 @@ def test_pointing_error_size_and_bad_model():
         cfg["spaam"]["alignment_model"] = "sway"
         simulate_session(np.random.default_rng(0), cfg, "Magic", EYE)
     assert e.value.key == "simulate.spaam.alignment_model"
+
+
+def test_default_spaam_studies_share_hmd_aimings_sway():
+    # one sway model for both postures: spaam-patterns (standing) uses hmd-aiming's sway as
+    # it is; seated-spaam scales its amplitudes by the thesis's seated / standing head-aiming
+    # precision 0.09 / 0.21 deg (7.1.2), rounded to 0.01 mm; both build their registration
+    # error from it with the same latency and jitter
+    from pipeline.study import load_study
+
+    root = Path(__file__).resolve().parents[1] / "studies"
+    sim = {
+        n: load_study(root / n).config["simulate"]
+        for n in ("hmd-aiming", "spaam-patterns", "seated-spaam")
+    }
+    ref, standing, seated = (
+        sim["hmd-aiming"]["sway"],
+        sim["spaam-patterns"]["sway"],
+        sim["seated-spaam"]["sway"],
+    )
+    assert standing == ref
+    for key in ("slow_sd_m", "fast_sd_m"):
+        assert np.allclose(seated[key], np.array(ref[key]) * 0.09 / 0.21, atol=5e-6)
+    assert seated["breathing_m"] == pytest.approx(ref["breathing_m"] * 0.09 / 0.21, abs=5e-6)
+    for key in ("slow_corner_hz", "fast_corner_hz", "breathing_hz", "subject_sd_log"):
+        assert seated[key] == ref[key]
+    a, b = sim["spaam-patterns"]["spaam"], sim["seated-spaam"]["spaam"]
+    for key in ("alignment_model", "press_latency_s", "jitter_deg"):
+        assert a[key] == b[key]
+    assert a["alignment_model"] == "pointing"
+    assert a["jitter_deg"] == sim["hmd-aiming"]["aiming"]["jitter_deg"]

@@ -25,7 +25,10 @@ image plane (the registration error, thesis 5.1) is ``alignment_sd_px``: 4.3 px 
 ``alignment_model = "pointing"`` the error is built from the subject: the head is rotated by
 the aiming jitter left after sway compensation (``jitter_deg`` per axis, thesis 6.3.2), and
 the eye is displaced by the postural sway (``[simulate.sway]``) over the press latency
-``press_latency_s`` (:func:`_press_sway`), which misses the crosshair by ``f d_perp / Z``.
+``press_latency_s`` until the tracker's latest sample when the press arrives
+(:func:`_press_sway`), which misses the crosshair by ``f d_perp / Z``. Both default SPAAM
+studies use it: spaam-patterns with the standing sway of hmd-aiming, seated-spaam with that
+sway scaled by the seated over standing head-aiming precision (0.09 / 0.21 deg, thesis 7.1.2).
 The depth of each alignment varies by the subject's translational head-aiming precision
 (``depth_jitter_m``, 16 mm standing, thesis 7.1.1). The tracker then adds its own noise to
 the recorded head pose.
@@ -342,14 +345,16 @@ def _press_sway(
 
     The subject holds the crosshair on the marker, compensating the postural sway by turning
     the head (the aiming precision left is the jitter, thesis 6.3.2), judges the alignment
-    good and presses; the tracker samples the pose ``latency_s`` later, when the eye has moved
-    on with the sway and the head has not yet turned to follow. The sway is one trajectory of
-    :func:`pipeline.simulate.sway.sway_trajectories` over the session (``[simulate.sway]``,
-    sampled at the tracker rate, amplitude factor of the session lognormal with
-    ``subject_sd_log``, breathing rate normal), and the displacement of alignment ``i`` is
-    ``p(t_i + latency) - p(t_i)``; the part across the line of sight misses the crosshair by
-    ``f |d_perp| / Z`` px at depth ``Z``. Draw order: amplitude factor, breathing rate, the
-    trajectory's noise.
+    good at ``t_i`` and presses; the press arrives ``latency_s`` later, when the eye has moved
+    on with the sway and the head has not yet turned to follow, and the pose recorded is the
+    tracker's latest sample then, at ``floor((t_i + latency_s) fs) / fs``. The sway is one
+    trajectory ``p`` of :func:`pipeline.simulate.sway.sway_trajectories` over the session
+    (``[simulate.sway]``, sampled at the tracker rate ``fs``, amplitude factor of the session
+    lognormal with ``subject_sd_log``, breathing rate normal), and the displacement of
+    alignment ``i`` is ``p[floor((t_i + latency) fs)] - p(t_i)``, ``p(t_i)`` linearly
+    interpolated between the samples around ``t_i``; the part across the line of sight misses
+    the crosshair by ``f |d_perp| / Z`` px at depth ``Z``. Draw order: amplitude factor,
+    breathing rate, the trajectory's noise.
     """
     from .sway import SwayModel, sway_trajectories
 
@@ -357,13 +362,16 @@ def _press_sway(
     fs = float(cfg.get("tracker", {}).get("rate_hz", 120.0))
     amp = math.exp(model.subject_sd_log * rng.standard_normal() - 0.5 * model.subject_sd_log**2)
     rate = max(0.05, model.breathing_hz + model.breathing_sd_hz * rng.standard_normal())
-    k = int(round(latency_s * fs))
-    n = int(math.ceil(float(t_s[-1]) * fs)) + k + 2
+    t = np.asarray(t_s, float)
+    x = t * fs  # the aligned moments in samples
+    j = np.floor((t + latency_s) * fs).astype(int)  # the latest sample when the press arrives
+    n = int(j.max()) + 2
     p = sway_trajectories([rng], n, fs, model, np.array([amp]), np.array([amp]), np.array([rate]))[
         0
     ]
-    i = np.round(np.asarray(t_s, float) * fs).astype(int)
-    return p[i + k] - p[i]
+    i = np.floor(x).astype(int)
+    w = (x - i)[:, None]
+    return p[j] - ((1.0 - w) * p[i] + w * p[i + 1])
 
 
 def simulate_session(rng: np.random.Generator, cfg: dict, pattern: str, eye_m: np.ndarray) -> dict:
