@@ -115,12 +115,14 @@ def calibrate_study_sessions(inputs) -> pd.DataFrame:
     return res
 
 
-def simulated_term_sessions(study, on) -> pd.DataFrame:
+def simulated_term_sessions(study, on, memo: dict | None = None) -> pd.DataFrame:
     """The study's simulated sessions again, with only the eye and display terms named in ``on``
     (:data:`pipeline.simulate.spaam.MODEL_TERMS`) switched on and the same seeds, subjects'
     eyes and draws as ``boresight simulate``; calibrated as :func:`calibrate_study_sessions`
     does (both decompositions, ``t_diff`` against the device reading). In memory: the
-    alignment logs are rounded as the written logs are (6 decimals for poses)."""
+    alignment logs are rounded as the written logs are (6 decimals for poses). ``memo``: kept
+    between calls for different ``on`` (the draws that do not depend on the terms are then
+    simulated once, :func:`pipeline.simulate.spaam.simulate_session`)."""
     from pipeline.simulate.eye import draw_eye_offsets, skull_model
     from pipeline.simulate.spaam import simulate_session, with_terms
     from pipeline.simulate.study import child_rng, trial_cells
@@ -135,7 +137,7 @@ def simulated_term_sessions(study, on) -> pd.DataFrame:
         e_off = draw_eye_offsets(child_rng(seed, i, 0), mean, sd)[0]
         for j, cell in enumerate(cells[s]):
             pat = str(cell.get("pattern", cfg.get("pattern", "Magic")))
-            ses = simulate_session(child_rng(seed, i, 1 + j), cfg, pat, e_off)
+            ses = simulate_session(child_rng(seed, i, 1 + j), cfg, pat, e_off, memo)
             r = np.round(ses["rows"], 6)
             X_list.append(markers_in_head(r[:, 2:5], r[:, 5:9], r[:, 11:14]))
             x_list.append(np.round(ses["rows"][:, 9:11], 3))

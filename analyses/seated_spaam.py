@@ -97,8 +97,9 @@ def model_term_table(study) -> pd.DataFrame:
     names = [n for n in MODEL_TERMS if present[n]]
     configs = [()] + [(n,) for n in names] + ([tuple(names)] if len(names) > 1 else [])
     rows = []
+    memo: dict = {}  # the press sway of each session, the same for every configuration
     for on in configs:
-        r = simulated_term_sessions(study, on)
+        r = simulated_term_sessions(study, on, memo)
         a = r[r.decomposition == "rq"].reset_index(drop=True)
         b = r[r.decomposition == "closed-form"].reset_index(drop=True)
         dc = np.column_stack([b[f"eyepoint_{x}_m"] - a[f"eyepoint_{x}_m"] for x in "xyz"])

@@ -109,9 +109,15 @@ from scipy.spatial.transform import Rotation
 
 from ..calibration.montecarlo import Display
 from ..calibration.patterns import crosshair_grid, magic_square, pattern_depth_levels
-from ..geometry.quaternion import quat_multiply, quat_rotate, quat_to_matrix, rotation_to_quat
+from ..geometry.quaternion import (
+    matrix_to_quat,
+    quat_multiply,
+    quat_rotate,
+    quat_to_matrix,
+    rotation_to_quat,
+)
 from ..store import atomic_write_text
-from .aiming import hmd_orientation
+from .aiming import look_rotation
 from .tracker import TrackerModel, measure
 
 __all__ = [
@@ -374,11 +380,57 @@ def _press_sway(
     return p[j] - ((1.0 - w) * p[i] + w * p[i + 1])
 
 
-def simulate_session(rng: np.random.Generator, cfg: dict, pattern: str, eye_m: np.ndarray) -> dict:
+def _hmd_orientations(eye: np.ndarray, marker: np.ndarray, X_h: np.ndarray) -> np.ndarray:
+    """(n, 4) head orientations, alignment ``i`` holding the ray ``X_h[i]`` (head frame, from
+    the projection centre) on ``marker`` seen from ``eye[i]``: ``hmd_orientation(eye[i : i + 1],
+    marker, 0, X_h[i])`` for every ``i`` in one batch. The same operations row by row
+    (:func:`~pipeline.simulate.aiming.look_rotation` on each row, one 3 x 3 BLAS product per
+    alignment, SciPy's matrix-to-quaternion per matrix), so the same bits."""
+    lu = look_rotation(np.asarray(marker, float)[None, :] - eye)
+    lh = look_rotation(X_h)
+    return matrix_to_quat(np.matmul(lu, lh.swapaxes(-1, -2)), orthonormal=True)
+
+
+def _press_sway_shared(
+    rng: np.random.Generator, cfg: dict, t_s: np.ndarray, latency_s: float, memo: dict | None
+) -> np.ndarray:
+    """:func:`_press_sway`, or the displacement a session with the same generator state,
+    alignment times, latency, sway and tracker rate got before (``memo``), the generator then
+    set to the state those draws left it in: the same numbers and the same draws after."""
+    if memo is None:
+        return _press_sway(rng, cfg, t_s, latency_s)
+    bg = rng.bit_generator
+    key = (
+        repr(bg.state),
+        np.asarray(t_s, float).tobytes(),
+        float(latency_s),
+        repr(cfg.get("sway", {})),
+        repr(cfg.get("tracker", {}).get("rate_hz", 120.0)),
+    )
+    hit = memo.get(key)
+    if hit is None:
+        press = _press_sway(rng, cfg, t_s, latency_s)
+        memo[key] = hit = (press.copy(), bg.state)
+    else:
+        bg.state = hit[1]
+    return hit[0].copy()
+
+
+def simulate_session(
+    rng: np.random.Generator,
+    cfg: dict,
+    pattern: str,
+    eye_m: np.ndarray,
+    memo: dict | None = None,
+) -> dict:
     """One SPAAM session. Returns ``{"rows": (n, 14) array, "device": dict, "truth": dict}``.
 
     Draw order: depth jitter, standing offsets, alignment rotation errors, alignment times,
     (``"pointing"``: the press sway), tracker noise, device error.
+
+    ``memo``: a dict kept between sessions that differ only in the eye and display terms
+    (:data:`MODEL_TERMS`); their press sway, which does not depend on the terms, is then
+    simulated once (:func:`_press_sway_shared`).
     """
     sp = cfg.get("spaam", {})
     k = int(sp.get("grid_k", 5))
@@ -422,9 +474,7 @@ def simulate_session(rng: np.random.Generator, cfg: dict, pattern: str, eye_m: n
     dist = np.linalg.norm(X_h, axis=1)
     E0 = marker - np.outer(dist, [0.0, 1.0, 0.0]) + stand
     # the head rotation that puts the marker on the crosshair ray seen from E0
-    q = np.empty((n, 4))
-    for i in range(n):
-        q[i] = hmd_orientation(E0[i : i + 1], marker, np.zeros(3), X_h[i])[0]
+    q = _hmd_orientations(E0, marker, X_h)
     E = marker - quat_rotate(q, X_h)  # the projection centre exactly on the ray
     pointing = str(sp.get("alignment_model", "scaled"))
     if pointing not in ALIGNMENT_MODELS:
@@ -451,7 +501,7 @@ def simulate_session(rng: np.random.Generator, cfg: dict, pattern: str, eye_m: n
     if pointing == "pointing":
         # the eye moves on with the sway during the press latency after the subject judged
         # the alignment good, while the head keeps its orientation
-        press = _press_sway(rng, cfg, t, float(sp.get("press_latency_s", 0.25)))
+        press = _press_sway_shared(rng, cfg, t, float(sp.get("press_latency_s", 0.25)), memo)
         E = E + press
     S_true = E - quat_rotate(q_true, np.broadcast_to(centre, E.shape))
     tm = TrackerModel.from_config(cfg.get("tracker", {"kind": "optical"}))
