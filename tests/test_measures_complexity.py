@@ -117,9 +117,11 @@ def test_template_counts_include_ties_at_the_tolerance_like_the_pair_count(q, m,
         complexity.PAIR_LIST_MAX = keep
 
 
-def test_batched_sample_entropy_equals_one_series_at_a_time():
-    """Several long series are counted two at a time (threads); each value must equal the
-    series' own single call (the serial path), bit for bit."""
+def test_batched_sample_entropy_equals_one_series_at_a_time(monkeypatch):
+    """Several long series (beyond PAIR_LIST_MAX: the k-d tree's count) are counted two at a
+    time (threads); each value must equal the series' own single call (the serial path), bit
+    for bit."""
+    monkeypatch.setattr(complexity, "PAIR_LIST_MAX", 1000)
     rng = np.random.default_rng(7)
     x = np.cumsum(rng.normal(size=(5, 1500)), axis=1)
     x[2] = 1.0  # constant: NaN, skipped by the count
@@ -129,17 +131,20 @@ def test_batched_sample_entropy_equals_one_series_at_a_time():
     assert np.isnan(got[2]) and np.isfinite(got[[0, 1, 3, 4]]).all()
 
 
-def test_sorted_counts_equal_the_tree_count():
-    """The sorted count (series up to PAIR_LIST_MAX templates) against the k-d tree's
+def test_bit_counts_equal_the_tree_count():
+    """The bit-set count (series up to PAIR_LIST_MAX templates) against the k-d tree's
     count_neighbors (the path of longer series) on sway-like increments and on a quantised
-    series with many ties at the tolerance (runs of equal first values: long offsets)."""
-    from pipeline.measures.complexity import _sorted_counts
+    series with many ties at the tolerance; the lengths span several row blocks, and 642
+    samples with m = 2 leave exactly 640 template starts (a whole number of 64-bit words)."""
+    from pipeline.measures.complexity import _bit_counts
 
     rng = np.random.default_rng(11)
     walk = np.diff(np.cumsum(rng.normal(size=1201)))
     steps = np.round(rng.normal(size=900) * 3) * 0.1  # force-plate-like steps of 0.1
+    whole = rng.normal(size=642)
     keep = complexity.PAIR_LIST_MAX
-    for x, tol in ((walk, 0.2 * walk.std()), (steps, 0.2), (steps, 0.3)):
+    cases = ((walk, 0.2 * walk.std()), (steps, 0.2), (steps, 0.3), (whole, 0.2 * whole.std()))
+    for x, tol in cases:
         for m in (1, 2, 3):
             try:
                 complexity.PAIR_LIST_MAX = 0  # the tree's count
@@ -147,4 +152,18 @@ def test_sorted_counts_equal_the_tree_count():
             finally:
                 complexity.PAIR_LIST_MAX = keep
             assert tree[0] > tree[1] > 0
-            assert _sorted_counts(x, m, tol) == tree
+            assert _bit_counts(x, m, tol) == tree
+
+
+def test_bit_shift_moves_every_bit_down_across_words():
+    """_shift_down against Python's integer shift of the same bits (hand check: the words
+    read as one little-endian integer), for shifts within a word, of whole words and both."""
+    from pipeline.measures.complexity import _shift_down
+
+    rng = np.random.default_rng(5)
+    words = rng.integers(0, 2**63, size=7, dtype=np.uint64) * np.uint64(2) + np.uint64(1)
+    whole = sum(int(w) << (64 * k) for k, w in enumerate(words))
+    for s in (1, 2, 31, 63, 64, 65, 130, 447):
+        got = _shift_down(words, s)
+        want = whole >> s
+        assert [int(w) for w in got] == [(want >> (64 * k)) & (2**64 - 1) for k in range(7)]

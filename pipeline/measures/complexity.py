@@ -63,31 +63,26 @@ def _series(x) -> np.ndarray:
     return a
 
 
-#: most templates counted by sorting (:func:`_match_counts`); longer series are counted by a
-#: k-d tree, in bounded memory
+#: most templates counted with bit sets (:func:`_bit_counts`, memory N^2 / 8 bytes: 2 MB at
+#: the limit); longer series are counted by a k-d tree, in bounded memory
 PAIR_LIST_MAX = 4096
 
+#: template rows of :func:`_bit_counts` handled at once (their bit sets stay in the cache)
+_BIT_ROWS = 256
 
-def _sorted_counts(s: np.ndarray, m: int, tol: float):
-    """B and A of :func:`_match_counts` by sorting the templates on their first value.
 
-    In that order the templates within ``tol`` of template p in the first value are the run
-    p + 1 .. hi(p) - 1, found by ``searchsorted`` and then moved to the first q at which the
-    float difference ``xs[q] - xs[p]`` exceeds ``tol`` (the difference of sorted values is
-    monotone in q, so the run is exactly the set that ``|x_i - x_j| <= tol`` selects). The
-    pairs (p, p + d) are then compared one offset d at a time, for every p whose run reaches
-    p + d, on the other m - 1 values (B) and the (m + 1)-th (A): the same float differences as
-    a pair-by-pair count, on contiguous slices, in memory of the series' length. At r = 0.2 SD
-    about a tenth of all pairs fall within the first value's tolerance."""
-    nt = len(s) - m
-    emb = np.lib.stride_tricks.sliding_window_view(s, m + 1)[:nt]
-    order = np.argsort(emb[:, 0], kind="stable")
-    e = emb[order]
-    xs = np.ascontiguousarray(e[:, 0])
-    idx = np.arange(nt)
+def _exact_runs(xs: np.ndarray, tol: float) -> np.ndarray:
+    """For sorted ``xs``: ``hi[p]``, one past the last q with ``xs[q] - xs[p] <= tol``.
+
+    ``searchsorted`` on ``xs + tol`` and then stepped to the exact end of each run: the sum
+    ``xs[p] + tol`` rounds, the float difference ``xs[q] - xs[p]`` is what a pair-by-pair count
+    compares (it is monotone in q, so the run is exactly the set that ``|x_i - x_j| <= tol``
+    selects above p)."""
+    n = len(xs)
+    idx = np.arange(n)
     hi = np.searchsorted(xs, xs + tol, side="right")
-    while True:  # the sum xs[p] + tol rounds: step to the exact end of each run
-        inc = hi < nt
+    while True:
+        inc = hi < n
         inc[inc] = xs[hi[inc]] - xs[inc] <= tol
         if not inc.any():
             break
@@ -98,25 +93,82 @@ def _sorted_counts(s: np.ndarray, m: int, tol: float):
         if not dec.any():
             break
         hi[dec] -= 1
-    run = hi - idx - 1
-    cols = [np.ascontiguousarray(e[:, k]) for k in range(1, m + 1)]
+    return hi
+
+
+def _shift_down(flat: np.ndarray, s: int) -> np.ndarray:
+    """Bit j of the result is bit j + s of ``flat`` (64-bit words, bit j in word j // 64 at
+    position j % 64); zeros come in at the top."""
+    q, r = divmod(s, 64)
+    if q == 0:  # (every m < 64)
+        out = flat >> np.uint64(r)
+        out[:-1] |= flat[1:] << np.uint64(64 - r)
+        return out
+    out = np.zeros_like(flat)
+    src = flat[q:]
+    if r == 0:
+        out[: len(src)] = src
+    else:
+        out[: len(src)] = src >> np.uint64(r)
+        out[: len(src) - 1] |= src[1:] << np.uint64(64 - r)
+    return out
+
+
+def _bit_counts(s: np.ndarray, m: int, tol: float):
+    """B and A of :func:`_match_counts` from bit sets of single-value matches.
+
+    Pair (i, j) of templates matches at length k when ``|x_{i+l} - x_{j+l}| <= tol`` for
+    l < k. In the order of the sorted values, the values within ``tol`` of a value are one run
+    of ranks, found exactly (:func:`_exact_runs`; a run below p is the set of q whose run above
+    reaches p); ``P[k]``, the bit set of the times of the k smallest values (a cumulative sum
+    of one bit per time: the bits are distinct, so the sum is the union), gives the set of
+    times matching x_i as ``P[hi] ^ P[lo]``. Row i of the set for length k is the AND of the
+    sets of x_i .. x_{i+k-1}, the l-th shifted down by l bits (its bit j stands for j + l);
+    the bits j >= N - m are cleared (the N - m template starts of both lengths), the popcounts
+    summed, the N - m self-pairs taken off and each other pair counted once. The same float
+    comparisons as a pair-by-pair count, so the same integers; O(N^2 / 64) word operations,
+    rows :data:`_BIT_ROWS` at a time."""
+    n = len(s)
+    nt = n - m
+    order = np.argsort(s, kind="stable")
+    xs = s[order]
+    idx = np.arange(n)
+    hi = _exact_runs(xs, tol)
+    lo = np.searchsorted(hi, idx, side="right")  # first q whose run reaches p
+    words = (n + 63) >> 6
+    pref = np.zeros((n + 1, words), np.uint64)
+    pref[idx + 1, order >> 6] = np.left_shift(np.uint64(1), (order & 63).astype(np.uint64))
+    np.cumsum(pref, axis=0, out=pref)
+    rank = np.empty(n, np.intp)
+    rank[order] = idx
+    his, los = hi[rank], lo[rank]
+    k0 = nt >> 6
+    mask = np.zeros(words - k0, np.uint64)
+    if nt & 63:
+        mask[0] = np.uint64((1 << (nt & 63)) - 1)
     b = a = 0
-    for d in range(1, int(run.max()) + 1 if nt else 1):
-        n = nt - d
-        ok = run[:n] >= d
-        for col in cols[:-1]:
-            ok &= np.abs(col[d:] - col[:n]) <= tol
-        b += int(np.count_nonzero(ok))
-        ok &= np.abs(cols[-1][d:] - cols[-1][:n]) <= tol
-        a += int(np.count_nonzero(ok))
-    return b, a
+    for i0 in range(0, nt, _BIT_ROWS):
+        rows = min(nt, i0 + _BIT_ROWS) - i0
+        g = pref[his[i0 : i0 + rows + m]]
+        g ^= pref[los[i0 : i0 + rows + m]]
+        acc = g[:rows].copy()
+        acc[:, k0:] &= mask
+        if m == 1:
+            b += int(np.bitwise_count(acc).sum())
+        for sft in range(1, m + 1):
+            acc &= _shift_down(g[sft : sft + rows].reshape(-1), sft).reshape(rows, words)
+            if sft == m - 1:
+                b += int(np.bitwise_count(acc).sum())
+            elif sft == m:
+                a += int(np.bitwise_count(acc).sum())
+    return (b - nt) // 2, (a - nt) // 2
 
 
 def _match_counts(s: np.ndarray, m: int, tol: float):
     """B and A of Richman & Moorman for one series: pairs i < j of the N - m templates within
     ``tol`` (Chebyshev, ``<=``) for lengths m and m + 1.
 
-    Up to :data:`PAIR_LIST_MAX` templates, by sorting (:func:`_sorted_counts`: the templates
+    Up to :data:`PAIR_LIST_MAX` templates, from bit sets (:func:`_bit_counts`: the templates
     of both lengths start at the same N - m points, so A's pairs are among B's). Longer series
     count B and A with ``count_neighbors`` on a k-d tree of each length (scipy ``cKDTree``,
     ``p = inf``; the N - m self-pairs included, each other pair twice), in bounded memory.
@@ -125,7 +177,7 @@ def _match_counts(s: np.ndarray, m: int, tol: float):
     with the brute-force count, ties at the tolerance included, on both paths)."""
     nt = len(s) - m
     if nt <= PAIR_LIST_MAX:
-        return _sorted_counts(s, m, tol)
+        return _bit_counts(s, m, tol)
     from scipy.spatial import cKDTree
 
     emb = np.lib.stride_tricks.sliding_window_view(s, m + 1)[:nt]
@@ -157,10 +209,11 @@ def sample_entropy(x, m: int = 2, r: float = 0.2, r_absolute: bool = False) -> n
         return _match_counts(flat[k], m, float(tol[k]))
 
     # two series at once when there are several long ones: the k-d tree counts of series
-    # beyond PAIR_LIST_MAX run without the GIL on two cores; the sorted counts are many short
-    # numpy calls and gain little (measured: neither faster nor slower). The counts, and so
-    # the values, do not depend on it
-    workers = min(2, os.cpu_count() or 1) if len(todo) > 1 and a.shape[-1] >= 1000 else 1
+    # beyond PAIR_LIST_MAX run without the GIL on two cores; the bit-set counts of shorter
+    # ones took more CPU in two threads and were no faster on a loaded machine (one thread
+    # each). The counts, and so the values, do not depend on it
+    long = a.shape[-1] - m > PAIR_LIST_MAX
+    workers = min(2, os.cpu_count() or 1) if len(todo) > 1 and long else 1
     if workers > 1:
         from concurrent.futures import ThreadPoolExecutor
 
