@@ -7,6 +7,8 @@ silent. Batched functions take ``(..., N, D)`` arrays with time along axis ``-2`
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy import ndimage, signal
 
@@ -214,9 +216,20 @@ def butterworth_lowpass(x, rate_hz: float, cutoff_hz: float, order: int = 4):
             f"frequency {rate_hz / 2:g} Hz",
             key="preprocess.lowpass_hz",
         )
-    b, aa = signal.butter(int(order), cutoff_hz, btype="low", fs=rate_hz)
+    b, aa = _butter_low(int(order), float(cutoff_hz), float(rate_hz))
     axis = 0 if a.ndim == 1 else a.ndim - 2
     return signal.filtfilt(b, aa, a, axis=axis)
+
+
+@functools.lru_cache(maxsize=32)
+def _butter_low(order: int, cutoff_hz: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """``scipy.signal.butter(order, cutoff_hz, fs=rate_hz)`` low-pass coefficients, designed
+    once per (order, cutoff, rate): a study filters every group of trials with one design.
+    The arrays are read-only (shared by every call)."""
+    b, a = signal.butter(order, cutoff_hz, btype="low", fs=rate_hz)
+    b.flags.writeable = False
+    a.flags.writeable = False
+    return b, a
 
 
 #: largest rotation (rad) of a sample from its series' mean orientation that
