@@ -285,3 +285,29 @@ def test_numeric_text_declines_what_it_does_not_reproduce():
     assert _numtext.format_rows(np.ones((2, 1)), ["%.6g"], ",", "\n") is None
     assert _numtext.format_rows(np.array([[np.inf]]), ["%.6f"], ",", "\n") is None
     assert _numtext.format_rows(np.array([[1e300]]), ["%.6f"], ",", "\n") is None
+
+
+def test_to_source_frame_quaternions_are_the_two_hamilton_products_to_the_bit():
+    """The writers' source-frame quaternions, a component at a time with m' computed once per
+    axes string, against the earlier ``m'^* ⊗ q ⊗ m'`` through quat_multiply and SciPy's
+    matrix_to_quat of ``det(M) M`` (the reference), for proper and improper axes, with NaN
+    rows, zeros of both signs and non-unit quaternions."""
+    from pipeline.geometry.frames import axes_matrix
+    from pipeline.geometry.quaternion import matrix_to_quat, quat_conjugate, quat_multiply
+    from pipeline.simulate.writers import to_source_frame
+
+    rng = np.random.default_rng(11)
+    q = rng.normal(size=(500, 4))
+    q[3] = np.nan
+    q[4, 1] = np.nan
+    q[5] = [0.0, -0.0, 0.0, -0.0]
+    q[6, 2:] = -0.0
+    p = rng.normal(size=(500, 3))
+    for axes in ("RSP", "RAS", "ARI", "LPS", "SRA", "LPI"):
+        m = axes_matrix(axes)
+        qm = matrix_to_quat(m * np.linalg.det(m))
+        ref = quat_multiply(quat_multiply(quat_conjugate(qm), q), qm)
+        p_src, q_src = to_source_frame(p, q, axes)
+        assert q_src.tobytes() == ref.tobytes(), axes
+        assert p_src.tobytes() == (p @ m).tobytes(), axes
+        assert not np.array_equal(q_src[7:], q[7:]) or axes in ("RAS", "LPI")

@@ -31,6 +31,7 @@ table              plain CSV with a header ``t_s,x_m,y_m,z_m,qw,qx,qy,qz``.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from pathlib import Path
@@ -40,8 +41,6 @@ import numpy as np
 from ..geometry.frames import axes_matrix
 from ..geometry.quaternion import (
     matrix_to_quat,
-    quat_conjugate,
-    quat_multiply,
     quat_rotate,
     quat_to_rotation,
 )
@@ -77,14 +76,46 @@ def to_source_frame(pos_m: np.ndarray | None, quat: np.ndarray | None, axes: str
     Inverse of ``remap_positions`` / ``remap_quaternions``: ``p_src = M^T p`` and
     ``q_src = m'^* ⊗ q ⊗ m'`` with ``m'`` the quaternion of ``M' = det(M) M``.
     """
-    m = axes_matrix(axes)
+    m, qm = _source_terms(axes) if isinstance(axes, str) else _source_terms.__wrapped__(axes)
     p = None if pos_m is None else np.asarray(pos_m, float) @ m
     q = None
     if quat is not None:
-        mp = m * np.linalg.det(m)
-        qm = matrix_to_quat(mp)
-        q = quat_multiply(quat_multiply(quat_conjugate(qm), np.asarray(quat, float)), qm)
+        q = _conjugated(np.asarray(quat, float), qm)
     return p, q
+
+
+@functools.lru_cache(maxsize=16)
+def _source_terms(axes: str) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+    """``(M, m')`` of source axes ``axes``, once per axes string (every file of a study has
+    the same): ``M`` from :func:`axes_matrix` (read-only) and the quaternion ``m'`` of
+    ``det(M) M`` as four floats."""
+    m = axes_matrix(axes)
+    m.flags.writeable = False
+    qm = matrix_to_quat(m * np.linalg.det(m))
+    return m, (float(qm[0]), float(qm[1]), float(qm[2]), float(qm[3]))
+
+
+def _conjugated(q: np.ndarray, qm: tuple) -> np.ndarray:
+    """``m'^* ⊗ q ⊗ m'`` of ``(N, 4)`` quaternions, a component at a time: the products and
+    sums of two :func:`quat_multiply` calls, in their order, without their ``(N, 4)`` stacks
+    (the same bits)."""
+    bw, bx, by, bz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    # a = m'^* = (w, -x, -y, -z), as quat_conjugate gives it
+    aw, ax, ay, az = qm[0] * 1.0, qm[1] * -1.0, qm[2] * -1.0, qm[3] * -1.0
+    rw = aw * bw - ax * bx - ay * by - az * bz
+    rx = aw * bx + ax * bw + ay * bz - az * by
+    ry = aw * by - ax * bz + ay * bw + az * bx
+    rz = aw * bz + ax * by - ay * bx + az * bw
+    cw, cx, cy, cz = qm
+    return np.stack(
+        [
+            rw * cw - rx * cx - ry * cy - rz * cz,
+            rw * cx + rx * cw + ry * cz - rz * cy,
+            rw * cy - rx * cz + ry * cw + rz * cx,
+            rw * cz + rx * cy - ry * cx + rz * cw,
+        ],
+        axis=-1,
+    )
 
 
 def head_markers(pos_m: np.ndarray, quat: np.ndarray, markers: dict | None = None) -> dict:
