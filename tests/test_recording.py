@@ -162,3 +162,35 @@ def test_sensors_shared_among_threads_give_the_same_table(monkeypatch):
     two = build_samples("x.csv", t, sensors, reader="test", axes="RSP")
     assert one.table.equals(two.table) and one.counts == two.counts
     assert one.counts.dropouts == 7 + 10  # hand count: row 50 per sensor, 10 zero rows
+
+
+def test_quaternion_axes_turned_a_column_at_a_time_match_remap_quaternions_to_the_bit():
+    """The readers' quaternion remap, a column at a time, against the matrix product of
+    pipeline.geometry.frames.remap_quaternions for every proper and improper axes string:
+    every row of {+0, -0, NaN, +-inf, 0.5, -0.25, 1e-300}^4, the same bits (a sum of zeros
+    is +0 there, not -0) and NaN in the same places (its sign and payload are not kept: a NaN
+    is written as null)."""
+    import itertools
+    import warnings
+
+    from pipeline.geometry.frames import remap_quaternions
+    from pipeline.ingest.recording import _axes_terms, _turned
+
+    vals = [0.0, -0.0, np.nan, np.inf, -np.inf, 0.5, -0.25, 1e-300]
+    q = np.asfortranarray(np.array(list(itertools.product(vals, repeat=4))))
+    turned = 0
+    for perm in itertools.permutations("RAS"):
+        for signs in itertools.product((0, 1), repeat=3):
+            axes = "".join({"R": "RL", "A": "AP", "S": "SI"}[c][s] for c, s in zip(perm, signs))
+            _, same, _, mp = _axes_terms(axes)
+            if same:
+                continue
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # inf * 0
+                ref = remap_quaternions(q, axes)
+                got = np.column_stack([q[:, 0]] + _turned([q[:, i] for i in (1, 2, 3)], mp))
+            nan = np.isnan(ref)
+            assert (np.isnan(got) == nan).all(), axes
+            assert np.where(nan, 0.0, ref).tobytes() == np.where(nan, 0.0, got).tobytes(), axes
+            turned += 1
+    assert turned == 46  # 48 axes strings; RAS and LPI (M = -I) leave quaternions unchanged

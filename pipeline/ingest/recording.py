@@ -263,7 +263,7 @@ def build_samples(
     keys = list(sensors)
     # cached per axes string (a non-string goes to axes_matrix, which names the problem)
     terms = _axes_terms if isinstance(axes, str) else _axes_terms.__wrapped__
-    _, q_identity, pmap = terms(axes)
+    _, q_identity, pmap, qmat = terms(axes)
     ts = t - t0
     dt = np.diff(ts)
     ctx = {
@@ -275,6 +275,7 @@ def build_samples(
         "max_abs": max_abs_position_m,
         "pmap": pmap,
         "q_identity": q_identity,
+        "qmat": qmat,
         # t_s and the timestamp checks of a sensor that keeps every row, shared by all such
         "ts_all": (pa.array(ts), np.flatnonzero(dt == 0) + 1, np.flatnonzero(dt < 0) + 1),
         "sensor_dict": pa.array(names, pa.string()),
@@ -365,13 +366,17 @@ def build_samples(
 
 @functools.lru_cache(maxsize=64)
 def _axes_terms(axes: str) -> tuple:
-    """``(M, quaternions unchanged, [(world axis, sign) per source axis])`` of source axes
-    ``axes`` (once per axes string; every file of a study has the same)."""
+    """``(M, quaternions unchanged, [(world axis, sign) per source axis], M')`` of source
+    axes ``axes`` (once per axes string; every file of a study has the same); ``M' = det(M)
+    M``, the rotation :func:`~pipeline.geometry.frames.remap_quaternions` turns quaternion
+    axes by, as nested tuples (None for planar axes)."""
     amat = axes_matrix(axes)
     amat.flags.writeable = False
     qmat = amat * np.linalg.det(amat) if len(axes) == 3 else None
     pmap = [(int(np.flatnonzero(amat[:, j])[0]), float(amat[:, j].sum())) for j in range(len(axes))]
-    return amat, qmat is None or bool(np.allclose(qmat, np.eye(3))), pmap
+    same = qmat is None or bool(np.allclose(qmat, np.eye(3)))
+    rows = None if qmat is None else tuple(tuple(float(v) for v in r) for r in qmat)
+    return amat, same, pmap, rows
 
 
 #: sample rows (frames x sensors) from which build_samples shares the sensors among threads
@@ -459,10 +464,11 @@ def _sensor_chunks(job, ctx, release: bool = False) -> tuple[dict, Counts]:
         # a norm far from 1, or an infinite component (inf, 1e999): out of range
         oor |= (np.isfinite(qn) & (np.abs(qn - 1.0) > 0.1)) | np.isinf(qn)
         del qn
+        qc = [qk[:, i] for i in range(4)]
         if not ctx["q_identity"]:
-            qk = np.asfortranarray(remap_quaternions(qk, ctx["axes"]))
-        qout = [pa.array(qk[:, i], from_pandas=True) for i in range(4)]
-        del qk
+            qc = [qc[0]] + _turned(qc[1:], ctx["qmat"])
+        qout = [pa.array(c, from_pandas=True) for c in qc]
+        del qk, qc
     fk[oor] |= np.uint16(Flag.OUT_OF_RANGE)
     counts.out_of_range = int(oor.sum())
     null_col = ctx["nulls"].slice(0, k)
@@ -480,6 +486,24 @@ def _sensor_chunks(job, ctx, release: bool = False) -> tuple[dict, Counts]:
         del pcols, qcols, keep, partial, beyond, oor, fk, world, qout
         release_freed_memory()
     return chunks, counts
+
+
+def _turned(v: list, mp: tuple) -> list:
+    """The vector part ``v`` (three columns) of quaternions turned by ``M'``, ``v @ M'^T``
+    (:func:`~pipeline.geometry.frames.remap_quaternions`) a column at a time, to the bit.
+
+    ``M'`` is a signed permutation (entries 0 and +-1): every product is exact and at most
+    one term of a sum is not a zero, so the order of the sum does not matter; a NaN in a
+    row, times 0, makes the whole row NaN. The matrix product accumulates from +0, so a
+    sum of zeros is +0 (never -0): adding +0 last gives that."""
+    out = []
+    for r in mp:
+        c = v[0] * r[0]
+        c += v[1] * r[1]
+        c += v[2] * r[2]
+        c += 0.0
+        out.append(c)
+    return out
 
 
 def _as_columns(v, width: int, n: int, name, what: str, path, expected: str):
