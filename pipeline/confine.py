@@ -205,6 +205,35 @@ def inside(
     )
 
 
+def inside_known(
+    path: os.PathLike | str,
+    bases: list[Path],
+    known: dict,
+    *,
+    key: str,
+    toml_path: os.PathLike | str | None = None,
+) -> Path:
+    """:func:`inside`, remembering folders found inside ``bases``: ``known`` maps a folder
+    (as named) to its real path, and is added to here.
+
+    A file named in a known folder by a plain name, that is not itself a symlink (one
+    ``lstat``), resolves to the folder's real path joined with its name, and is inside with
+    it: every component of its path is not resolved again. Anything else (a symlink, ``..``,
+    a new folder) goes through :func:`inside`; a folder is remembered only when its own real
+    path lies inside one of ``bases``."""
+    p = Path(path)
+    plain = p.name not in ("", ".", "..")
+    real_dir = known.get(p.parent) if plain else None
+    if real_dir is not None and not p.is_symlink():
+        return real_dir / p.name
+    real = inside(p, bases, key=key, toml_path=toml_path)
+    if plain and ".." not in p.parts and not p.is_symlink():
+        folder = real.parent
+        if any(folder.is_relative_to(Path(b).resolve()) for b in bases):
+            known[p.parent] = folder
+    return real
+
+
 def study_path(study, value: str, key: str) -> Path:
     """A path named by an analysis parameter: relative to the study folder, and inside it (or
     inside ``data/<study>/``) once symlinks are resolved."""

@@ -20,8 +20,7 @@ from pathlib import Path
 import jsonschema
 
 from . import paths
-from .confine import config_problems, study_folders
-from .confine import inside as confined
+from .confine import config_problems, inside_known, study_folders
 from .errors import StudyError
 from .schema import load_schema
 from .tomlfile import read_toml
@@ -302,8 +301,9 @@ def match_files(study: Study, check: bool = True, problems: list | None = None) 
     reads = FOLDER_FORMATS.get(study.tracker.get("format"), "file")
     matched: list[RawFile] = []
     folders = study_folders(study)
+    known: dict = {}  # folders of the raw files found inside the study's folders
     for p in found:
-        confined(p, folders, key="tracker.files", toml_path=study.toml_path)
+        inside_known(p, folders, known, key="tracker.files", toml_path=study.toml_path)
         if (p.is_dir() and reads == "file") or (not p.is_dir() and reads == "folder"):
             continue
         rel = p.relative_to(base).as_posix()

@@ -365,3 +365,53 @@ def test_simulate_target_with_checked_folders_gives_the_verdicts_of_a_full_resol
                 with pytest.raises(StudyError):
                     _target(raw, rel, memo)
     assert checked == {raw / "sub-01"}
+
+
+def test_inside_known_gives_the_verdicts_and_real_paths_of_inside(tmp_path):
+    """match_files' confinement check with the folders found inside remembered: for each path
+    the same real path (``Path.resolve``) or the same refusal as :func:`inside`, with a
+    symlinked folder leading out, a symlinked file leading out of a remembered folder, a
+    symlink back in, and a folder whose real path is the base's parent."""
+    from pipeline.confine import inside, inside_known
+    from pipeline.errors import StudyError
+
+    base = tmp_path / "study"
+    (base / "raw" / "sub-01").mkdir(parents=True)
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    for name in ("a.csv", "c.csv"):
+        (base / "raw" / "sub-01" / name).write_text("x")
+    (outside / "o.csv").write_text("x")
+    (base / "raw" / "sub-01" / "b.csv").symlink_to(outside / "o.csv")  # out, from a known folder
+    (base / "raw" / "away").symlink_to(outside)  # a folder leading out
+    (base / "raw" / "back.csv").symlink_to(base / "raw" / "sub-01" / "a.csv")  # a link back in
+    (base / "raw" / "link-to-raw").symlink_to(base / "raw")  # a folder leading to raw/ itself
+    (base / "raw" / "up").symlink_to(tmp_path)  # a folder whose real path is the base's parent
+    known: dict = {}
+    cases = [
+        (base / "raw" / "sub-01" / "a.csv", True),
+        (base / "raw" / "sub-01" / "b.csv", False),
+        (base / "raw" / "sub-01" / "c.csv", True),
+        (base / "raw" / "away" / "o.csv", False),
+        (base / "raw" / "away" / "o.csv", False),  # again, nothing remembered for it
+        (base / "raw" / "back.csv", True),
+        (base / "raw" / "link-to-raw" / "sub-01" / "c.csv", True),
+        (base / "raw" / "up" / "study", True),  # the base itself, by a plain name...
+        (base / "raw" / "up" / "outside", False),  # ...its folder is not remembered
+        (base / "raw" / "sub-01" / ".." / ".." / ".." / "outside" / "o.csv", False),
+        (base / "raw" / "sub-01" / "a.csv", True),
+    ]
+    for p, ok in cases:
+        if ok:
+            got = inside_known(p, [base], known, key="k")
+            assert got == p.resolve() == inside(p, [base], key="k")
+        else:
+            for memo in (known, {}):
+                with pytest.raises(StudyError):
+                    inside_known(p, [base], memo, key="k")
+    # remembered: the real folders of the plain files found inside (not of a symlink such as
+    # back.csv), never a folder leading out
+    assert known == {
+        base / "raw" / "sub-01": (base / "raw" / "sub-01").resolve(),
+        base / "raw" / "link-to-raw" / "sub-01": (base / "raw" / "sub-01").resolve(),
+    }
