@@ -72,6 +72,28 @@ def test_condition_number_batch_matches_svd_and_normalisation_helps():
     assert (cu / cn > 100).all()  # Hartley: orders of magnitude smaller
 
 
+@pytest.mark.parametrize("normalize", ["isotropic", "per-axis", "none"])
+def test_condition_number_batch_is_the_svd_of_each_normalised_design_matrix(normalize):
+    # reference: the design matrix of the points normalised by np.einsum with the transform
+    # of normalization_transform, numpy's SVD of each case alone: equal to the bit (the
+    # batch builds the matrices from the diagonal transforms, in chunks of 512 cases,
+    # transposed in memory); two chunks, a non-finite case, signed zeros among the points
+    rng = np.random.default_rng(17)
+    _, X, x, _, _, _ = random_cameras(rng, 530, 9, 0.5)
+    X[::7, 0, 0], X[::11, 1, 2], x[::13, 2, 1] = 0.0, -0.0, -0.0
+    X[3, 4, 1], x[520, 0, 0] = np.nan, np.inf
+    with np.errstate(invalid="ignore"):
+        cn = condition_number_batch(X, x, normalize=normalize)
+        T = normalization_transform(x, normalize)
+        U = normalization_transform(X, normalize)
+        xn = np.einsum("bij,bnj->bni", T[:, :2, :2], x) + T[:, None, :2, 2]
+        Xn = np.einsum("bij,bnj->bni", U[:, :3, :3], X) + U[:, None, :3, 3]
+    assert np.isnan(cn[[3, 520]]).all()
+    for b in (0, 1, 7, 11, 13, 77, 511, 512, 529):
+        s = np.linalg.svd(design_matrix(Xn[b], xn[b]), compute_uv=False)
+        assert cn[b].view(np.uint64) == (s[0] / s[10]).view(np.uint64)
+
+
 def test_dlt_batch_bad_cases_give_nan_and_shapes_are_checked():
     rng = np.random.default_rng(7)
     _, X, x, _, _, _ = random_cameras(rng, 4, 10, 0.1)

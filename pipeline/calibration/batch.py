@@ -549,18 +549,52 @@ def condition_number_batch(points_3d, points_2d, normalize: str = "isotropic") -
     X, x = _check_batch(points_3d, points_2d)
     T = normalization_transform(x, normalize)
     U = normalization_transform(X, normalize)
-    xn = linear_map(T[:, :2, :2], x) + T[:, None, :2, 2]
-    Xn = linear_map(U[:, :3, :3], X) + U[:, None, :3, 3]
     out = np.full(X.shape[0], np.nan)
     good = np.isfinite(X).all(axis=(1, 2)) & np.isfinite(x).all(axis=(1, 2))
+    work = np.empty((min(X.shape[0], _CHUNK), 12, X.shape[1], 2))  # reused by every chunk
     for start in range(0, X.shape[0], _CHUNK):
         sl = slice(start, start + _CHUNK)
         g = good[sl]
-        A = design_matrix(Xn[sl][g], xn[sl][g])
+        A = _normalised_design_matrices(X[sl][g], x[sl][g], U[sl][g], T[sl][g], work)
         s = np.linalg.svd(A, compute_uv=False)
         with np.errstate(divide="ignore"):
             out[start : start + g.size][g] = s[:, 0] / s[:, 10]
     return out
+
+
+def _normalised_design_matrices(X, x, U, T, work=None) -> np.ndarray:
+    """``design_matrix(Xn, xn)`` (b, 2N, 12) of the points normalised by the diagonal
+    transforms ``U`` (world) and ``T`` (image) of :func:`normalization_transform`, with
+    ``Xn = linear_map(U[:, :3, :3], X) + U[:, None, :3, 3]`` and ``xn`` alike, for finite
+    points: the same numbers, as a transposed view of (b, 12, 2N) memory.
+
+    For a diagonal transform ``linear_map``'s sum ``((0 + s x_k) + 0 x_j) + ...`` is
+    ``0 + s x_k`` (the zero products change neither a nonzero sum nor the +0 a zero one
+    gives), and the SVD copies each matrix into its own buffer whatever its layout, so its
+    singular values are those of the C-ordered design matrix to the bit
+    (tests/test_calibration_batch.py). ``work``: memory of at least (b, 12, N, 2) to use."""
+    b, N = X.shape[:2]
+    At = np.empty((b, 12, N, 2)) if work is None else work[:b]
+    ev, od = At[..., 0], At[..., 1]  # the columns' entries in rows 2i (u) and 2i + 1 (v)
+    for k in range(3):
+        q = ev[:, k]
+        np.multiply(U[:, k, k, None], X[..., k], out=q)
+        q += 0.0
+        q += U[:, k, 3, None]
+    ev[:, 3] = 1.0
+    ev[:, 4:8] = 0.0
+    od[:, 0:4] = 0.0
+    od[:, 4:7] = ev[:, 0:3]
+    od[:, 7] = 1.0
+    for rows, j in ((ev, 0), (od, 1)):
+        nu = T[:, j, j, None] * x[..., j]
+        nu += 0.0
+        nu += T[:, j, 2, None]
+        np.negative(nu, out=nu)  # -u: the row's last entry, -u * 1
+        for k in range(3):
+            np.multiply(nu, ev[:, k], out=rows[:, 8 + k])
+        rows[:, 11] = nu
+    return At.reshape(b, 12, 2 * N).transpose(0, 2, 1)
 
 
 def reprojection_rms_batch(P, points_3d, points_2d) -> np.ndarray:
