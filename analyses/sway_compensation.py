@@ -30,8 +30,6 @@ import pandas as pd
 from pipeline.contract import Param
 from pipeline.measures import aiming as am
 from pipeline.results import AnalysisResult, TestResult
-from pipeline.stats.groups import bootstrap_ci, compare_within
-from pipeline.stats.trends import settling_trend
 
 from . import _aiming as A
 from ._design import label_trend_units
@@ -122,7 +120,8 @@ def run(study, params: dict, inputs) -> AnalysisResult:
     n_boot = int(params["n_boot"])
     n_bins = int(params["bins"])
     width = float(params["bin_width_s"])
-    samples, trials, inputs = A.load(inputs, opts)
+    reader = inputs
+    samples, trials, inputs = A.load(reader, opts)
     if not A.has_positions(samples):
         why = A.NEEDS_POSITIONS.format(what="sway compensation")
         return AnalysisResult(
@@ -134,89 +133,50 @@ def run(study, params: dict, inputs) -> AnalysisResult:
             seed=seed,
             not_applicable={NAME: why},
         )
-    table = A.trial_measures(samples, trials, opts, compensate=True)
-    opts.update(A.roles(study, {}, opts, table))
-    dt = A.aiming_trials(table, opts)
-    subj = opts["subject"]
-    ss = np.random.SeedSequence(seed)
-    s_c, s_u, s_f, s_tr, s_az = ss.spawn(5)
-    tests: list[TestResult] = []
-    est: dict = {}
-
-    def mean_ci(col, s):
-        m = dt.groupby(subj if dt[subj].nunique() > 1 else "trial")[col].mean().to_numpy(float)
-        lo, hi, _ = bootstrap_ci(
-            lambda i: np.mean(m[i], axis=-1), len(m), n_boot, s, vectorized=True
+    # two chains of work: the per-trial measures and fig. 6.6 here, the time bins and every
+    # test alongside (a forked process when the runner has a CPU to spare); the samples are
+    # grouped first, so both read the same arrays
+    names = A.grouped(samples).names
+    win = study.design.get("trial_window_s")
+    start_s = win[0] if win else None
+    with reader.alongside(_bins_and_tests, samples, names, dist, n_bins, width, start_s) as side:
+        table = A.trial_measures(samples, trials, opts, compensate=True)
+        opts.update(A.roles(study, {}, opts, table))
+        dt = A.aiming_trials(table, opts)
+        dt["abs_azimuth_deg"] = dt["azimuth_nominal_deg"].abs()
+        ss = np.random.SeedSequence(seed)
+        s_c, s_u, s_f, s_tr, s_az = ss.spawn(5)
+        side.send((dt, dict(opts), n_boot, (s_c, s_u, s_tr, s_az)))
+        figs = []
+        pts = (
+            A.figure_points(samples, dt["trial"], compensated=True, distance_m=dist)
+            if opts["figures"]
+            else None
         )
-        return float(np.mean(m)), lo, hi
-
-    (
-        est["precision_compensated_deg"],
-        est["precision_compensated_ci_low_deg"],
-        est["precision_compensated_ci_high_deg"],
-    ) = mean_ci("adcd_compensated_deg", s_c)
-    est["precision_uncompensated_deg"], _, _ = mean_ci("adcd_deg", s_u)
-    est["compensation_factor"] = (
-        est["precision_uncompensated_deg"] / est["precision_compensated_deg"]
-    )
-    dt["abs_azimuth_deg"] = dt["azimuth_nominal_deg"].abs()
-    if dt["abs_azimuth_deg"].nunique() >= 2 and dt[subj].nunique() >= 2:
-        tests += compare_within(
+        figs += A.figure(
+            opts,
+            A.direction_grid_figure,
+            study.name,
+            "fig6_6_compensated_directions",
+            pts,
             dt,
             "adcd_compensated_deg",
-            "abs_azimuth_deg",
-            subj,
-            n_boot=n_boot,
-            seed=s_az,
-            name="compensated ADCD across |azimuth| (isotropy of directions)",
+            caption=f"Fig. 6.6: Angular Distance from Center Direction per aiming direction "
+            f"after head rotation compensation: lines of sight intersected with the marker "
+            f"plane at {dist:g} m, seen from the mean eye position.",
         )
-    figs = []
-    pts = (
-        A.figure_points(samples, dt["trial"], compensated=True, distance_m=dist)
-        if opts["figures"]
-        else None
-    )
-    figs += A.figure(
-        opts,
-        A.direction_grid_figure,
-        study.name,
-        "fig6_6_compensated_directions",
-        pts,
-        dt,
-        "adcd_compensated_deg",
-        caption=f"Fig. 6.6: Angular Distance from Center Direction per aiming direction after "
-        f"head rotation compensation: lines of sight intersected with the marker plane "
-        f"at {dist:g} m, seen from the mean eye position.",
-    )
-    # ---- 10 bins of 3 s (fig. 6.7)
-    win = study.design.get("trial_window_s")
-    bt = binned(samples, dt["trial"], dist, n_bins, width, start_s=win[0] if win else None)
-    bins_table = pd.DataFrame()
-    one = dt[subj].nunique() < 2  # one subject: its trials are the units
-    unit = "trial" if one else subj
-    na = {}
-    if len(bt) and bt["bin"].nunique() >= 3 and bt["trial"].nunique() < 2:
-        na["compensated ADCD across bins"] = "one trial: per-bin values only, no test"
-    elif len(bt) and bt["bin"].nunique() >= 3:
-        bt = bt.merge(dt[["trial", subj]], on="trial")
-        tr = settling_trend(
-            bt, "adcd_compensated_deg", "bin", unit, unit="deg", n_boot=n_boot, seed=s_tr
-        )
-        label_trend_units(tr.tests, tr.n_subjects, one_subject=one)
-        tests += tr.tests
-        est["best_bin_compensated"] = float(tr.best_bin)
-        est["compensated_quadratic_p"] = tr.lmm.get("quadratic_p")
-        bins_table = tr.per_bin
+        est, tests, bins_table, na, best_bin = side.result()
+    if best_bin is not None:  # fig. 6.7 drawn here: matplotlib is imported in one process
         figs += A.figure(
             opts,
             _fig_bins,
             study.name,
-            tr.per_bin,
-            tr.best_bin,
+            bins_table,
+            best_bin,
             caption=f"Fig. 6.7: Compensated Angular Distance from Center Direction "
             f"in {n_bins} periods of {width:g} s (mean over subjects, 95% "
             f"bootstrap CI); the red X marks the best period "
-            f"(bin {tr.best_bin}).",
+            f"(bin {best_bin}).",
         )
     est["n_trials"] = float(len(dt))
     out = dt.copy()
@@ -237,3 +197,72 @@ def run(study, params: dict, inputs) -> AnalysisResult:
         not_applicable=na,
         per_trial=A.per_trial(dt, opts),
     )
+
+
+def _bins_and_tests(receive, samples, names, dist, n_bins, width, start_s):
+    """The compensated ADCD per time bin and every estimate and test of :func:`run` after the
+    per-trial table: ``(estimates, tests, per-bin table, not_applicable, best bin or None)``
+    (fig. 6.7 is drawn from the last two). The bins of every trial are measured before the per-trial table arrives (by
+    ``receive()``); each (trial, bin) is measured on its own rows, so those of the trials
+    analysed are the values :func:`binned` gives for them alone."""
+    bt_all = binned(samples, names, dist, n_bins, width, start_s=start_s)
+    from pipeline.stats.groups import bootstrap_ci, compare_within
+    from pipeline.stats.trends import settling_trend
+
+    dt, opts, n_boot, (s_c, s_u, s_tr, s_az) = receive()
+    subj = opts["subject"]
+    tests: list[TestResult] = []
+    est: dict = {}
+
+    def mean_ci(col, s):
+        m = dt.groupby(subj if dt[subj].nunique() > 1 else "trial")[col].mean().to_numpy(float)
+        lo, hi, _ = bootstrap_ci(
+            lambda i: np.mean(m[i], axis=-1), len(m), n_boot, s, vectorized=True
+        )
+        return float(np.mean(m)), lo, hi
+
+    (
+        est["precision_compensated_deg"],
+        est["precision_compensated_ci_low_deg"],
+        est["precision_compensated_ci_high_deg"],
+    ) = mean_ci("adcd_compensated_deg", s_c)
+    est["precision_uncompensated_deg"], _, _ = mean_ci("adcd_deg", s_u)
+    est["compensation_factor"] = (
+        est["precision_uncompensated_deg"] / est["precision_compensated_deg"]
+    )
+    if dt["abs_azimuth_deg"].nunique() >= 2 and dt[subj].nunique() >= 2:
+        tests += compare_within(
+            dt,
+            "adcd_compensated_deg",
+            "abs_azimuth_deg",
+            subj,
+            n_boot=n_boot,
+            seed=s_az,
+            name="compensated ADCD across |azimuth| (isotropy of directions)",
+        )
+    # ---- 10 bins of 3 s (fig. 6.7)
+    bt = pd.DataFrame()
+    if len(bt_all):
+        keep = set(str(t) for t in dt["trial"])
+        bt = bt_all[bt_all["trial"].isin(keep)].reset_index(drop=True)
+        if not len(bt):
+            bt = pd.DataFrame()
+    bins_table = pd.DataFrame()
+    best_bin = None
+    one = dt[subj].nunique() < 2  # one subject: its trials are the units
+    unit = "trial" if one else subj
+    na = {}
+    if len(bt) and bt["bin"].nunique() >= 3 and bt["trial"].nunique() < 2:
+        na["compensated ADCD across bins"] = "one trial: per-bin values only, no test"
+    elif len(bt) and bt["bin"].nunique() >= 3:
+        bt = bt.merge(dt[["trial", subj]], on="trial")
+        tr = settling_trend(
+            bt, "adcd_compensated_deg", "bin", unit, unit="deg", n_boot=n_boot, seed=s_tr
+        )
+        label_trend_units(tr.tests, tr.n_subjects, one_subject=one)
+        tests += tr.tests
+        est["best_bin_compensated"] = float(tr.best_bin)
+        est["compensated_quadratic_p"] = tr.lmm.get("quadratic_p")
+        bins_table = tr.per_bin
+        best_bin = tr.best_bin
+    return est, tests, bins_table, na, best_bin

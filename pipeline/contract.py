@@ -375,6 +375,9 @@ class Inputs:
         self._tables = tables
         self.opened: dict[str, str] = {}
         self.opened_paths: set[Path] = set()
+        #: files written for this analysis by a process working alongside it
+        #: (:meth:`alongside`), which the runner's recording of this process does not see
+        self.written_paths: set[Path] = set()
         self._data = paths.data_dir(study.name)
         self._root = paths.root()
         self._allowed_key: tuple | None = None  # entries of the kept list of allowed paths
@@ -534,6 +537,25 @@ class Inputs:
         from .confine import study_path  # inside the study's folders, symlinks resolved
 
         return study_path(self.study, str(v), f"analysis.{param}")
+
+    def alongside(self, fn: Callable, *args, **kwargs):
+        """``fn(receive, *args, **kwargs)`` computed alongside the analysis, in a forked child
+        process while the runner has a CPU to spare, otherwise here when its result is asked
+        for (:mod:`pipeline.alongside`: the same values either way). The files the child
+        wrote and read are recorded as this analysis's once its result has been taken."""
+        from . import alongside
+
+        inputs = self
+
+        class _Job(alongside.Job):
+            def result(self):
+                try:
+                    return super().result()
+                finally:
+                    inputs.written_paths.update(Path(p) for p in self.written)
+                    inputs.opened_paths.update(Path(p) for p in self.read)
+
+        return _Job(fn, args, kwargs, alongside.spare_cpus() > 0)
 
     def provenance(self) -> list[dict]:
         """``[{"path", "sha256"}]`` of every file read, sorted."""

@@ -255,6 +255,52 @@ def test_sway_compensation_recovers_jitter_and_shrinks_precision(project):
     write_result(res)
 
 
+def test_sway_compensation_alongside_gives_the_values_computed_in_one_process(project):
+    """The time bins and tests computed in a forked process (a spare CPU) equal those of one
+    process: the reference is the same analysis run without a spare CPU (bit for bit: the
+    estimates, every test, the tables and the figures' bytes)."""
+    from pipeline import alongside
+
+    make_study(project, subjects=3, azimuths=(0, 60), elevations=(0,), reps=2, duration_s=6.0)
+    out = {}
+    for spare in (0, 1):
+        with alongside.allow(spare):
+            st, res = _run("aim", "sway_compensation", bin_width_s=0.6)
+        figs = {f: (paths.reports_dir("aim") / f).read_bytes() for f in res.figures}
+        out[spare] = (res, figs)
+    (a, fa), (b, fb) = out[0], out[1]
+    assert a.estimates == b.estimates and len(a.estimates) >= 7
+    assert "best_bin_compensated" in b.estimates
+    assert [(t.name, t.test, t.statistic, t.p) for t in a.tests] == [
+        (t.name, t.test, t.statistic, t.p) for t in b.tests
+    ]
+    assert len(b.tests) >= 4
+    pd.testing.assert_frame_equal(a.table, b.table, check_exact=True)
+    pd.testing.assert_frame_equal(a.per_trial, b.per_trial, check_exact=True)
+    assert (b.table["kind"] == "bin_mean").sum() == 10
+    assert sorted(fa) == sorted(fb) and len(fb) == 4 and all(fa[f] == fb[f] for f in fa)
+
+
+def test_sway_compensation_bins_of_all_trials_filtered_equal_the_bins_of_the_kept(project):
+    """:func:`_bins_and_tests` measures the bins of every trial and keeps those of the trials
+    analysed: the same frame as :func:`binned` on those trials alone (exact)."""
+    from analyses import _aiming as A
+    from analyses.sway_compensation import binned
+
+    make_study(project, subjects=2, azimuths=(0, 30), elevations=(0,), reps=1, duration_s=6.0)
+    from pipeline.contract import Inputs
+
+    st = load_study("aim")
+    samples, _, _ = A.load(Inputs(st, ["ingested", "preprocessed"]), {"forward": "y"})
+    names = A.grouped(samples).names
+    kept = [n for i, n in enumerate(names) if i % 2 == 0]
+    every = binned(samples, names, DIST, 10, 0.6, start_s=0.0)
+    direct = binned(samples, kept, DIST, 10, 0.6, start_s=0.0)
+    got = every[every["trial"].isin(set(kept))].reset_index(drop=True)
+    assert len(direct) == 10 * len(kept) and len(every) > len(direct)
+    pd.testing.assert_frame_equal(got, direct, check_exact=True)
+
+
 def test_sway_compensation_needs_the_marker_distance(project):
     from pipeline.errors import InputError
 

@@ -286,18 +286,20 @@ def execute(st: Study, stage: Stage, cache: HashCache, failures: dict) -> Outcom
         return Outcome(f"failed: {msg}", msg)
     seconds = time.perf_counter() - t0
     read = set(rec.read) | set(getattr(ret, "opened_paths", ()))
-    for p in rec.written:  # a rewritten file is hashed again
+    # and what a process working alongside the stage wrote for it (pipeline.alongside)
+    written = set(rec.written) | {str(p) for p in getattr(ret, "written_paths", ())}
+    for p in written:  # a rewritten file is hashed again
         cache.forget(Path(p))
     if sname != "report" or not failures:
-        write_manifest(st, stage, cache, {Path(p) for p in rec.written})
+        write_manifest(st, stage, cache, {Path(p) for p in written})
     elif manifest_path(st.name, "report").exists():
         manifest_path(st.name, "report").unlink()  # re-render once the failure is fixed
     return Outcome(
         "ran",
         seconds=seconds,
         opened=_project_files(read),
-        written=_project_files(rec.written),
-        written_abs=sorted(rec.written),
+        written=_project_files(written),
+        written_abs=sorted(written),
     )
 
 

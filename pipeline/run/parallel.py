@@ -18,7 +18,8 @@ the bytes of ``--jobs 1`` and ``--jobs 2``). A worker dies with the main process
 removes the temporary files it left (:func:`pipeline.lock.clean_temp`).
 
 A run whose stages must run one after the other (one stale stage, ``--only`` an analysis)
-runs them in the main process and starts no worker.
+runs them in the main process and starts no worker; a stage may then use the CPUs the run
+was given for a part of its work computed alongside (:mod:`pipeline.alongside`).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import threading
 import time
 from collections.abc import Iterable
 
+from .. import alongside
 from .executor import Outcome, Plan, decide, execute, record, start_line, summary, todo
 from .hashing import HashCache
 
@@ -211,8 +213,9 @@ def run_plans(
     in as in a run of one stage after the other."""
     overrides = overrides or {}
     deps = graph(plans)
+    spare = 0  # CPUs a stage run here may use alongside (pipeline.alongside)
     if jobs > 1 and width(plans, deps) < 2:
-        jobs = 1
+        spare, jobs = jobs - 1, 1
     by_name = {p.st.name: p for p in plans}
     prio = downstream(deps)
     rank = {n: i for i, n in enumerate(deps)}  # study order, then stage order
@@ -257,7 +260,8 @@ def run_plans(
                     n = ready.pop(0)
                     plan = by_name[n[0]]
                     log.info(start_line(plan, n[1]))
-                    o = execute(plan.st, plan.stages[n[1]], cache, dict(plan.out.failures))
+                    with alongside.allow(spare):
+                        o = execute(plan.st, plan.stages[n[1]], cache, dict(plan.out.failures))
                     record(plan, n[1], o, cache)
                     finish(n)
                     decide_ready()
