@@ -350,3 +350,43 @@ def test_text_layouts_kept_by_one_thread_at_a_time_and_put_back(project):
     assert Text._get_layout is own
     figs = project / "reports" / "threads" / "figures"
     assert all((figs / f"f{k}.{ext}").is_file() for k in (1, 2) for ext in ("png", "svg"))
+
+
+def _log_plot(k):
+    fig, ax = style.new_figure()
+    ax.plot([1, 2, 3, 4], [3.0, 40.0, 700.0, 2000.0 + k], marker="o")
+    ax.set_yscale("log")
+    ax.set_ylabel(r"Condition number $\sigma_1/\sigma_{11}$")
+    return fig
+
+
+def test_mathtext_parsed_once_across_saves_and_the_same_bytes(project, monkeypatch):
+    """Log-axis tick labels (mathtext) are parsed once and kept from one save to the next:
+    a second figure with the same labels parses nothing, matplotlib's own parse method is
+    back afterwards, and the PNG and SVG are byte for byte those of matplotlib parsing every
+    time (the keeping switched off)."""
+    import contextlib
+
+    from matplotlib.mathtext import MathTextParser
+
+    own = MathTextParser._parse_cached
+    calls = []
+
+    def counted(self, *a):
+        calls.append(a[0])
+        return own(self, *a)
+
+    monkeypatch.setattr(MathTextParser, "_parse_cached", counted)
+    style._MATH_KEPT.clear()
+    style.save_figure(_log_plot(0), "m", "first")
+    first = len(calls)
+    assert first > 0 and any("10^{3}" in s for s in calls)
+    style.save_figure(_log_plot(1), "m", "second")
+    assert len(calls) == first  # every label of the second figure was kept
+    assert MathTextParser._parse_cached is counted
+    monkeypatch.setattr(style, "_text_layouts_kept", contextlib.nullcontext)
+    style.save_figure(_log_plot(1), "m", "again")
+    assert len(calls) > first  # matplotlib's own: new renderers parse again
+    figs = project / "reports" / "m" / "figures"
+    for ext in ("png", "svg"):
+        assert (figs / f"second.{ext}").read_bytes() == (figs / f"again.{ext}").read_bytes()

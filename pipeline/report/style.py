@@ -624,11 +624,19 @@ def _text_layouts_kept():
     of the key, so keeping it changes no pixel (tests/test_report_style.py renders with and
     without). Only for the block: the figure is not changed between its passes. One block at
     a time (a lock): two threads saving at once would otherwise put back each other's
-    method in the wrong order."""
+    method in the wrong order.
+
+    Mathtext (log-axis tick labels above all) is parsed once per expression, output kind,
+    dpi, font, antialiasing, hinting and mathtext rcParams, and kept across saves
+    (:data:`_MATH_KEPT`): matplotlib keeps its parses per renderer, and every save makes new
+    renderers, so each label was parsed again three to six times per figure. A parse is a
+    function of that key (the parser itself is one per class), and its result is only read."""
+    from matplotlib.mathtext import MathTextParser
     from matplotlib.text import Text
 
     with _LAYOUT_LOCK:
         layout = Text._get_layout
+        parse = MathTextParser._parse_cached
         kept: dict = {}
 
         def kept_layout(self, renderer):
@@ -640,11 +648,29 @@ def _text_layouts_kept():
                 got = kept[key] = layout(self, renderer)
             return got
 
+        def kept_parse(self, s, dpi, prop, antialiased, load_glyph_flags):
+            rc = tuple(
+                (k, repr(v)) for k, v in matplotlib.rcParams.items() if k.startswith("mathtext.")
+            )
+            key = (self._output_type, s, dpi, prop, antialiased, load_glyph_flags, rc)
+            got = _MATH_KEPT.get(key)
+            if got is None:
+                if len(_MATH_KEPT) >= 512:
+                    _MATH_KEPT.clear()
+                got = _MATH_KEPT[key] = parse(self, s, dpi, prop, antialiased, load_glyph_flags)
+            return got
+
         Text._get_layout = kept_layout  # type: ignore[method-assign]
+        MathTextParser._parse_cached = kept_parse  # type: ignore[method-assign]
         try:
             yield
         finally:
             Text._get_layout = layout  # type: ignore[method-assign]
+            MathTextParser._parse_cached = parse  # type: ignore[method-assign]
+
+
+#: mathtext parses kept between saves (:func:`_text_layouts_kept`)
+_MATH_KEPT: dict = {}
 
 
 #: held while the text layouts are kept (:func:`_text_layouts_kept`)
