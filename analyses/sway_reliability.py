@@ -12,6 +12,10 @@ paired two one-sided tests (TOST) within each cell. The figure shows ICC(2,1) wi
 per measure and cell. With one subject, or one level of the repetition factor, the result says
 why reliability is not applicable (and has no table rows, tests or figure).
 
+When the study runs sway_diffusion before this analysis (``INPUTS``: ``"sway_diffusion?"``), on
+the same preprocessed table with the same diffusion and complexity parameters, its per-trial
+table is read instead of computing those measures again (the same values).
+
 Parameters: ``repetition`` (factor whose levels are the repeated measurements, default
 ``"repetition"``), ``measures`` (default :data:`MEASURES`), ``equivalence`` (default none),
 ``alpha`` (0.05, TOST), and those of sway_spectrum and sway_diffusion, which fix how the
@@ -31,7 +35,9 @@ from . import _posture as P
 from . import _sway_measures as M
 
 NAME = "sway_reliability"
-INPUTS = ["preprocessed"]
+#: sway_diffusion's per-trial table, when the study runs it first with the same measure
+#: parameters, instead of computing the diffusion and complexity measures again
+INPUTS = ["preprocessed", "sway_diffusion?"]
 
 MEASURES = [
     "sway_path_mm",
@@ -77,21 +83,60 @@ PARAMETERS = (
 )
 
 
-def all_measures(eye, trials, factors, o, key=None) -> tuple[pd.DataFrame, dict]:
+def all_measures(eye, trials, factors, o, key=None, diffusion=None) -> tuple[pd.DataFrame, dict]:
     """One row per trial: design columns and every per-trial sway measure; the parameters
-    of the spectrum and diffusion measures as used."""
+    of the spectrum and diffusion measures as used. ``diffusion``: ``(table, parameters)``
+    of :func:`analyses._sway_measures.diffusion_table` computed elsewhere (sway_diffusion's
+    result), used when it covers every trial."""
     tm = P.trial_measures(eye, trials, factors)
     areas, apar = M.area_table(eye)
     spec, spar, _ = M.spectrum_table(eye, o)
-    diff, dpar, _ = M.diffusion_table(eye, o, key=key)
+    if diffusion is not None and set(tm["trial"]) <= set(diffusion[0]["trial"]):
+        diff, dpar = diffusion
+    else:
+        diff, dpar, _ = M.diffusion_table(eye, o, key=key)
     for t in (areas, spec, diff):
         tm = tm.merge(t, on="trial", how="left")
     return tm, {"areas": apar, "spectrum": spar, "diffusion": dpar}
 
 
+def shared_diffusion(inputs, o: dict, eye_sha: str) -> tuple[pd.DataFrame, dict] | None:
+    """sway_diffusion's per-trial diffusion and complexity measures and their parameters as
+    :func:`analyses._sway_measures.diffusion_table` gives them, read from its result when the
+    study runs it before this analysis (INPUTS ``"sway_diffusion?"``) on the same preprocessed
+    table with the same measure parameters; None otherwise (they are computed here).
+
+    Its table is the long form (``measure``, ``value`` per trial, measures in the order of the
+    columns): turned back into one column per measure, in that order; Parquet keeps every
+    float64 as it was."""
+    if "sway_diffusion" not in inputs.entries():
+        return None
+    env = inputs.result("sway_diffusion")
+    if env is None:
+        return None
+    prov = env.get("provenance") or {}
+    theirs = prov.get("parameters") or {}
+    keys = (*M.DIFFUSION_DEFAULTS, *M.COMPLEXITY_DEFAULTS)
+    read = {r.get("path"): r.get("sha256") for r in prov.get("inputs") or []}
+    if (
+        read.get("preprocessed/eye.parquet") != eye_sha
+        or any(k not in theirs or theirs[k] != o[k] for k in keys)
+        or not isinstance(theirs.get("diffusion"), dict)
+    ):
+        return None
+    long = inputs.table("results/sway_diffusion.parquet", columns=["trial", "measure", "value"])
+    if long.empty or long.duplicated(["trial", "measure"]).any():
+        return None
+    names = list(dict.fromkeys(long["measure"]))
+    wide = long.pivot(index="trial", columns="measure", values="value")[names]
+    wide.columns.name = None
+    return wide.reset_index(), dict(theirs["diffusion"])
+
+
 def run(study, params: dict, inputs) -> AnalysisResult:
     o = params
     rep, subj = o["repetition"], o["subject"]
+    reader = inputs
     eye, trials, inputs = P.load(inputs)
     if rep not in trials.columns:
         raise InputError(
@@ -104,7 +149,9 @@ def run(study, params: dict, inputs) -> AnalysisResult:
     factors = [f for f in study.factors if f in trials.columns]
     if rep not in factors:
         factors.append(rep)
-    tm, mpar = all_measures(eye, trials, factors, o, key=inputs[0]["sha256"])
+    key = inputs[0]["sha256"]
+    shared = shared_diffusion(reader, o, key)
+    tm, mpar = all_measures(eye, trials, factors, o, key=key, diffusion=shared)
     cells_by = [f for f in factors if f != rep]
     skip = {"rate_hz", "n_samples", "trial", "subject", "session", *factors}
     cols = [c for c in tm.columns if c not in skip and pd.api.types.is_numeric_dtype(tm[c])]

@@ -18,7 +18,9 @@ Every module under ``analyses/`` declares, at its top::
 - ``"ingested"`` (``data/<study>/ingested/{samples,trials}.parquet``),
 - ``"preprocessed"`` (the folder ``data/<study>/preprocessed/``),
 - ``"raw"`` (the study's raw logs, with every file beside them such as sidecars),
-- ``"<analysis>"`` (the result envelope of an earlier analysis of the same study),
+- ``"<analysis>"`` (the result envelope and table of an earlier analysis of the same study),
+- ``"<analysis>?"`` (the same when the study runs that analysis before this one; otherwise the
+  runner drops the entry and the analysis computes what it would have read),
 - ``"<study>/<analysis>"`` (another study's result envelope; absent until that study ran),
 - ``"param:<name>"`` (a file or folder named by a ``Path`` parameter, relative to the study
   folder).
@@ -410,8 +412,10 @@ class Inputs:
             elif "/" in n:
                 other, an = n.split("/", 1)
                 out.append(paths.results_dir(other) / f"{an}.json")
-            elif n not in ("none", "study"):
-                out.append(paths.results_dir(self.study.name) / f"{n}.json")
+            elif n not in ("none", "study"):  # an earlier analysis: its envelope and table
+                out += [
+                    paths.results_dir(self.study.name) / f"{n}.{x}" for x in ("json", "parquet")
+                ]
         return out
 
     def _allowed_abs(self, fresh: bool = False) -> list[Path]:

@@ -235,7 +235,14 @@ def build_stages(st: Study, overrides: dict | None = None, cache=None) -> dict[s
         deps, ins, missing, optional = [], [], [], []
         given = {**a, **overrides.get(an, {})}
         reads_raw = False
-        for n in needs[an]:
+        # "<analysis>?": that analysis's results when this study runs it before this one;
+        # otherwise the entry is dropped (the analysis computes what it would have read)
+        reads = [
+            n[:-1] if n.endswith("?") else n
+            for n in needs[an]
+            if not n.endswith("?") or f"analysis:{n[:-1]}" in stages
+        ]
+        for n in reads:
             if n == "raw":
                 reads_raw = bool(st.tracker.get("files"))  # listed when checked (simulated
                 if st.simulated:  # logs appear during the run)
@@ -259,9 +266,9 @@ def build_stages(st: Study, overrides: dict | None = None, cache=None) -> dict[s
                 other, other_an = n.split("/", 1)
                 ins.append(paths.results_dir(other) / f"{other_an}.json")
                 optional.append(paths.results_dir(other) / f"{other_an}.json")
-            else:  # another analysis
+            else:  # another analysis: its envelope and its table
                 deps.append(f"analysis:{n}")
-                ins.append(res / f"{n}.json")
+                ins += [res / f"{n}.json", res / f"{n}.parquet"]
         missing = [d for d in deps if d not in stages]
         if missing:
             why = (
@@ -300,7 +307,7 @@ def build_stages(st: Study, overrides: dict | None = None, cache=None) -> dict[s
             return outs
 
         # defaults bind this loop's values (copies, never mutated)
-        def _analysis(failures, an=an, table=dict(a), declared=list(needs[an])):  # noqa: B006
+        def _analysis(failures, an=an, table=dict(a), declared=list(reads)):  # noqa: B006
             import analyses
 
             from ..contract import Inputs
@@ -323,7 +330,7 @@ def build_stages(st: Study, overrides: dict | None = None, cache=None) -> dict[s
             action=_analysis,
             label=an,
             optional=tuple(optional),
-            declared=tuple(needs[an]),
+            declared=tuple(reads),
         )
 
     def _report_inputs():
