@@ -78,18 +78,23 @@ def _cells(block: np.ndarray, kind: str, d: int, width: int, nan: bytes) -> np.n
         mag = np.abs(ki)
     else:
         s = x * float(10**d)
-        if (np.abs(s) >= _LIMIT).any():
+        top_s = float(np.max(np.abs(s)))
+        if top_s >= _LIMIT:
             return None
         k = np.rint(s)
         # |v 10^d - s| <= ulp(s) / 2 <= 2^-53 |s|: a cell further than 2^-50 |s| from a
-        # half-integer rounds like its exact value; the few closer ones are rounded exactly
-        off = np.abs(s - k)
+        # half-integer rounds like its exact value; the few closer ones are rounded exactly.
+        # The bound is taken at the largest |s|: that can only add cells to round exactly
+        # (which gives their printf digits too), never leave one out
+        off = np.subtract(s, k, out=s)
+        np.abs(off, out=off)
         off -= 0.5
         np.abs(off, out=off)
-        amb = off <= np.maximum(np.abs(s) * 2.0**-50, 2.0**-60)
+        amb = off <= max(top_s * 2.0**-50, 2.0**-60)
         if has_nan:
             amb &= ~isnan
-        mag = np.abs(k).astype(np.int64)
+        np.abs(k, out=k)
+        mag = k.astype(np.int64)
         if amb.any():
             scale = 10**d
             for i in np.flatnonzero(amb):
@@ -109,38 +114,43 @@ def _cells(block: np.ndarray, kind: str, d: int, width: int, nan: bytes) -> np.n
     length += d + dot
     w = max(width, int(length.max()) if length.size else 1, len(nan))
     out = np.zeros((w, x.size), np.uint8)
-    # digit j from the right of the magnitude (decimals first), from chunks of three
-    q = mag
+    any_neg = bool(neg.any())
+    # digit j from the right of the magnitude (decimals first), from chunks of three; the
+    # chunks in 32-bit integers where the magnitudes fit (half the memory, faster division)
+    q = mag.astype(np.int32) if int(mag.max()) < 2**31 else mag
+    q2 = np.empty_like(q)
+    c = np.empty(q.shape, np.intp)
     j = 0
     row = w - 1
     while j < d + n_int:
-        q2 = q // 1000
-        c = q - q2 * 1000
-        q = q2
+        np.floor_divide(q, 1000, out=q2)
+        np.multiply(q2, 1000, out=c)
+        np.subtract(q, c, out=c)
+        q, q2 = q2, q
         for t in range(3):
             if j >= d + n_int:
                 break
             if j == d and dot:
                 out[row] = ord(".")
                 row -= 1
-            np.take(_DIGIT_AT[2 - t], c, out=out[row])
+            np.take(_DIGIT_AT[2 - t], c, out=out[row], mode="clip")
             if j >= d:
                 p = j - d  # position in the integer part, 0 = ones
                 if p > 0:
                     out[row] *= nd > p
-                if p > 0 and neg.any():
+                if p > 0 and any_neg:
                     out[row] += _MINUS * (neg & (nd == p))
             row -= 1
             j += 1
     # a sign left of the widest integer part
-    if row >= 0 and neg.any():
+    if row >= 0 and any_neg:
         out[row] = _MINUS * (neg & (nd == n_int))
     if width:
         for r in range(min(width, w)):
             pos = w - 1 - r
             out[pos] += _SPACE * (length <= r)
     if has_nan:
-        out[:, isnan] = 0
+        out *= ~isnan  # 0 in every position of a NaN cell
         if nan:
             out[w - len(nan) :, isnan] = np.frombuffer(nan, np.uint8)[:, None]
     return out.reshape((w,) + shape)
