@@ -32,16 +32,49 @@ if TYPE_CHECKING:  # pandas and pyarrow load where a table is read or written: a
 META_KEY = b"boresight"
 
 
+#: sha256 of the files this process has hashed, by (device, inode, size, mtime_ns,
+#: ctime_ns): a run hashes a stage's inputs to see whether it is up to date and the stage
+#: then records the same hashes in its provenance (ingest: every raw file; preprocess: the
+#: ingested tables), so each file is read once instead of twice
+_SHA_MEMO: dict[tuple, str] = {}
+
+#: a file is remembered only when its last change (ctime, mtime) is at least this old, in
+#: ns: any later change then gives a later ctime, file times being kept to a clock tick (1-10
+#: ms on Linux), so a remembered hash is never that of other bytes. File times in whole
+#: milliseconds or coarser (FAT, some network file systems) are never remembered
+SHA_MEMO_MIN_AGE_NS = 20_000_000
+
+
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
+    """Hex sha256 of a file's bytes (remembered for this process, see :data:`_SHA_MEMO`)."""
+    import time
+
     with open(path, "rb") as f:
+        st = os.fstat(f.fileno())
+        key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+        known = _SHA_MEMO.get(key)
+        if known is not None:
+            return known
+        h = hashlib.sha256()
         while True:
             b = f.read(chunk)
             if not b:
                 break
             h.update(b)
-    return h.hexdigest()
+        digest = h.hexdigest()
+        after = os.fstat(f.fileno())
+    unchanged = key == (
+        after.st_dev,
+        after.st_ino,
+        after.st_size,
+        after.st_mtime_ns,
+        after.st_ctime_ns,
+    )
+    fine = st.st_ctime_ns % 1_000_000 != 0  # file times finer than a millisecond
+    age = time.time_ns() - max(st.st_ctime_ns, st.st_mtime_ns)
+    if unchanged and fine and age >= SHA_MEMO_MIN_AGE_NS:
+        _SHA_MEMO[key] = digest
+    return digest
 
 
 def _jsonable(o):

@@ -67,6 +67,57 @@ def test_sha256_matches_hashlib(tmp_path):
     assert sha256_file(p) == hashlib.sha256(data).hexdigest()  # reference: hashlib directly
 
 
+class _CountingHashlib:
+    """hashlib with its sha256 constructions counted (how many times a file is read)."""
+
+    def __init__(self):
+        self.made = 0
+
+    def sha256(self, *a):
+        self.made += 1
+        return hashlib.sha256(*a)
+
+
+def test_sha256_remembered_for_an_unchanged_file_and_read_again_once_it_changes(
+    tmp_path, monkeypatch
+):
+    import time
+
+    import pipeline.store as store
+
+    counting = _CountingHashlib()
+    monkeypatch.setattr(store, "hashlib", counting)
+    monkeypatch.setattr(store, "_SHA_MEMO", {})
+    monkeypatch.setattr(store, "SHA_MEMO_MIN_AGE_NS", 50_000_000)
+    p = tmp_path / "f.bin"
+    old, new = os.urandom(200_000), os.urandom(200_000)
+    p.write_bytes(old)
+    time.sleep(0.1)  # older than the minimum age: remembered
+    assert sha256_file(p) == hashlib.sha256(old).hexdigest()  # reference: hashlib directly
+    assert sha256_file(p) == hashlib.sha256(old).hexdigest()
+    assert counting.made == 1  # the second answer came without reading the file
+    with open(p, "r+b") as f:  # the same size, other bytes, in place (same inode)
+        f.write(new)
+    assert sha256_file(p) == hashlib.sha256(new).hexdigest()
+    assert counting.made == 2
+    os.replace(tmp_path / "f.bin", tmp_path / "g.bin")  # a rename changes ctime, not content
+    assert sha256_file(tmp_path / "g.bin") == hashlib.sha256(new).hexdigest()
+
+
+def test_sha256_of_a_file_rewritten_in_place_at_once_is_its_new_bytes(tmp_path, monkeypatch):
+    """A file rewritten in place with the same size right after it was hashed (within one tick
+    of the file clock it may keep its stamp): every hash is that of its bytes at the time."""
+    import pipeline.store as store
+
+    monkeypatch.setattr(store, "_SHA_MEMO", {})
+    p = tmp_path / "f.bin"
+    for k in range(20):
+        data = bytes([k]) * 100_000
+        with open(p, "wb") as f:
+            f.write(data)
+        assert sha256_file(p) == hashlib.sha256(data).hexdigest()  # reference: hashlib
+
+
 def test_json_and_text_atomic(tmp_path):
     write_json(tmp_path / "r.json", {"b": 1.5, "a": float("nan")})
     assert (tmp_path / "r.json").read_text() == '{\n  "a": null,\n  "b": 1.5\n}\n'
