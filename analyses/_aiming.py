@@ -287,12 +287,14 @@ def _kept(g: Grouped, keep_trial: np.ndarray, need_pos: bool | None):
     n_tr = len(g.names)
     sizes = np.diff(g.offsets)
     seg = np.repeat(np.arange(n_tr), sizes)
-    has_pos = np.bincount(seg, weights=np.isfinite(g.eye).any(axis=1), minlength=n_tr) > 0
-    ok = np.isfinite(g.dir).all(axis=1)
+    fin_e = np.isfinite(g.eye)
+    any_e = fin_e[:, 0] | fin_e[:, 1] | fin_e[:, 2]
+    has_pos = np.bincount(seg, weights=any_e, minlength=n_tr) > 0
+    ok = am.finite_rows(g.dir)
     if need_pos is None:
-        ok &= np.isfinite(g.eye).all(axis=1) | ~has_pos[seg]
+        ok &= am.finite_rows(g.eye) | ~has_pos[seg]
     elif need_pos:
-        ok &= np.isfinite(g.eye).all(axis=1)
+        ok &= am.finite_rows(g.eye)
     ok &= keep_trial[seg]
     n_ok = np.bincount(seg[ok], minlength=n_tr)
     good = keep_trial & (n_ok >= 3)
@@ -350,9 +352,14 @@ def trial_measures(
         if comp is None:
             rows_k, off = base["rows"], base["offsets"]
             seg = np.repeat(np.arange(len(off) - 1), np.diff(off))
-            e = np.where(pos[seg][:, None], g.eye[rows_k], 0.0)
+            e = _eye_rows(g, rows_k, pos, seg)
             m = am.segment_measures(
-                e, g.dir[rows_k], off, distance_m=float(dist), measures="adcd", samples=True
+                e,
+                am.take_rows(g.dir, rows_k),
+                off,
+                distance_m=float(dist),
+                measures="adcd",
+                samples=True,
             )
             comp = np.where(pos, m["adcd_compensated_deg"], np.nan).astype(float)
             base["compensated"][float(dist)] = comp
@@ -368,6 +375,15 @@ def trial_measures(
             }
         table["adcd_compensated_deg"] = comp
     return table
+
+
+def _eye_rows(g: Grouped, rows: np.ndarray, pos: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """The eye positions of the kept rows, 0 in the trials without positions (orientation
+    only), whose position measures are NaN."""
+    e = am.take_rows(g.eye, rows)
+    if pos.all():
+        return e
+    return np.where(pos[seg][:, None], e, 0.0)
 
 
 #: the trial table of the last samples measured (one entry; cleared with :func:`grouped`'s)
@@ -402,9 +418,9 @@ def _base_measures(g: Grouped, trials: pd.DataFrame, opts: dict) -> dict:
         )
     seg = np.repeat(np.arange(len(idx)), np.diff(off))
     pos = has_pos[idx]
-    d = g.dir[rows_k]
+    d = am.take_rows(g.dir, rows_k)
     # orientation-only trials: no positions (their position measures are NaN below)
-    e = np.where(pos[seg][:, None], g.eye[rows_k], 0.0)
+    e = _eye_rows(g, rows_k, pos, seg)
     m = am.segment_measures(e, d, off, t_s=g.t[rows_k], distance_m=None, measures="all")
     saz, sel = am.direction_angles(d)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -558,7 +574,7 @@ def _tangent_rows(samples: pd.DataFrame, trials_kept, max_per_trial: int) -> pd.
         return pd.DataFrame(columns=cols)
     n_seg = len(idx)
     seg = np.repeat(np.arange(n_seg), np.diff(off))
-    d1 = am.as_directions(g.dir[rows_k])  # tangent_angles: d = as_directions(x)
+    d1 = am.as_directions(am.take_rows(g.dir, rows_k))  # tangent_angles: as_directions(x)
     m = _seg_mean_direction(d1, seg, n_seg)  # mean_direction(d): normalises d once more
     f = am.tangent_frame(m)  # (S, 3, 3); as_directions(m) inside, as for one trial
     t = g.t[rows_k]
@@ -618,11 +634,11 @@ def figure_points(
     n_seg = len(idx)
     seg = np.repeat(np.arange(n_seg), np.diff(off))
     t = g.t[rows_k]
-    r = g.dir[rows_k]  # the rows as tangent_angles gets them
+    r = am.take_rows(g.dir, rows_k)  # the rows as tangent_angles gets them
     if compensated:
         # the burn pattern of each trial (:func:`pipeline.measures.aiming.burn_pattern`),
         # seen from its mean eye position
-        e = g.eye[rows_k]
+        e = am.take_rows(g.eye, rows_k)
         d = am.as_directions(r)
         e0 = _seg_sum3(e, seg, n_seg) / np.diff(off)[:, None]
         target = e0 + float(distance_m) * _seg_mean_direction(r, seg, n_seg)

@@ -79,7 +79,13 @@ def binned(
     key = (seg * n_bins + np.where(use, b, 0).astype(np.int64))[use]
     cut = np.flatnonzero(key[1:] != key[:-1]) + 1
     offsets = np.r_[0, cut, len(key)]
-    r = am.segment_measures(g.eye[use], g.dir[use], offsets, distance_m=distance_m, measures="adcd")
+    r = am.segment_measures(
+        am.take_rows(g.eye, use),
+        am.take_rows(g.dir, use),
+        offsets,
+        distance_m=distance_m,
+        measures="adcd",
+    )
     first = key[offsets[:-1]] if len(key) else np.zeros(0, np.int64)
     ok = r["n"] >= 3
     out = pd.DataFrame(

@@ -491,3 +491,28 @@ def test_trial_measures_kept_for_the_same_table_only(monkeypatch):
     changed["dir_x"] = changed["dir_x"] + 1e-3
     other = A.trial_measures(changed, trials, opts, compensate=False)
     assert len(calls) == 3 and not np.allclose(other["adcd_deg"], plain["adcd_deg"], rtol=1e-9)
+
+
+_VALUES = st.sampled_from([0.0, -0.0, 1.5, -2.0, 1e308, np.nan, np.inf, -np.inf])
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    rows=st.integers(0, 40),
+    cols=st.integers(0, 4),
+    data=st.data(),
+)
+def test_finite_rows_and_take_rows_equal_the_numpy_reductions(rows, cols, data):
+    """The column-at-a-time row check and the ``compress`` row copy give what
+    ``np.isfinite(a).all(axis=-1)`` and boolean indexing give (the reference), for any mix of
+    finite, NaN and infinite values, empty arrays and other dimensions."""
+    vals = data.draw(st.lists(_VALUES, min_size=rows * cols, max_size=rows * cols))
+    a = np.array(vals, dtype=float).reshape(rows, cols)
+    ok = am.finite_rows(a)
+    assert ok.dtype == bool and np.array_equal(ok, np.isfinite(a).all(axis=-1))
+    mask = np.array(data.draw(st.lists(st.booleans(), min_size=rows, max_size=rows)), bool)
+    got, ref = am.take_rows(a, mask), a[mask]
+    assert got.shape == ref.shape and np.array_equal(got, ref, equal_nan=True)
+    assert np.array_equal(np.signbit(got), np.signbit(ref))  # -0.0 kept
+    b = a.reshape(1, rows, cols)  # not 2-D: the plain reduction over the last axis
+    assert np.array_equal(am.finite_rows(b), np.isfinite(b).all(axis=-1))

@@ -138,6 +138,24 @@ def forward_vectors(orientations, forward="y") -> np.ndarray:
     return out
 
 
+def finite_rows(a) -> np.ndarray:
+    """``np.isfinite(a).all(axis=-1)`` of an ``(N, k)`` array, a column at a time (the same
+    booleans; a reduction over 3 values per row is several times slower)."""
+    a = np.asarray(a)
+    if a.ndim != 2 or a.shape[1] == 0:
+        return np.isfinite(a).all(axis=-1)
+    ok = np.isfinite(a[:, 0])
+    for j in range(1, a.shape[1]):
+        ok &= np.isfinite(a[:, j])
+    return ok
+
+
+def take_rows(a, mask) -> np.ndarray:
+    """``a[mask]`` for a boolean row mask (the same rows, copied by ``compress``: several
+    times faster than boolean indexing of a 2-D array)."""
+    return np.asarray(a).compress(mask, axis=0)
+
+
 def _norm3(a: np.ndarray) -> np.ndarray:
     return np.sqrt(a[..., 0] * a[..., 0] + a[..., 1] * a[..., 1] + a[..., 2] * a[..., 2])
 
@@ -643,18 +661,18 @@ def segment_measures(
     off = np.asarray(offsets, dtype=np.int64)
     n_seg = len(off) - 1
     seg_all = np.repeat(np.arange(n_seg), np.diff(off))
-    ok = np.isfinite(d).all(axis=1) & np.isfinite(e).all(axis=1)
+    ok = finite_rows(d) & finite_rows(e)
     out = {"n_dropped": np.bincount(seg_all[~ok], minlength=n_seg)}
     if measures == "all":
         # a dropped row breaks the path: steps between two kept rows of one trial
         st = ok[1:] & ok[:-1] & (seg_all[1:] == seg_all[:-1])
-        de = np.diff(e, axis=0)[st]
+        de = take_rows(np.diff(e, axis=0), st)
         out["sway_path_m"] = np.bincount(seg_all[1:][st], weights=_norm3(de), minlength=n_seg)
         del de, st
     all_ok = bool(ok.all())
     rows = np.arange(len(ok)) if all_ok else np.flatnonzero(ok)
     if not all_ok:
-        seg, e, d = seg_all[ok], e[ok], d[ok]
+        seg, e, d = seg_all[ok], take_rows(e, ok), take_rows(d, ok)
     else:
         seg = seg_all
     n = np.bincount(seg, minlength=n_seg)
@@ -703,9 +721,9 @@ def segment_measures(
                 ub[~(dn > 0) | ~(s > 0)] = np.nan
                 ub -= e0[g]
                 u[sl] = ub / _norm3(ub)[:, None]
-            okp = np.isfinite(u).all(axis=1)
+            okp = finite_rows(u)
             if not okp.all():
-                segp, u = seg[okp], u[okp]
+                segp, u = seg[okp], take_rows(u, okp)
             else:
                 segp = seg
             npk = np.bincount(segp, minlength=n_seg)
