@@ -79,6 +79,11 @@ def calibrate_sets(X_list, x_list) -> pd.DataFrame:
     return pd.DataFrame(out).sort_values(["set", "decomposition"]).reset_index(drop=True)
 
 
+def _columns(df: pd.DataFrame, names) -> np.ndarray:
+    """``df[list(names)].to_numpy(float)``, one column at a time (no intermediate frame)."""
+    return np.column_stack([df[n].to_numpy(float) for n in names])
+
+
 def calibrate_study_sessions(inputs) -> pd.DataFrame:
     """One row per session and decomposition of a calibration study's raw alignment logs
     (read through the analysis's :class:`pipeline.contract.Inputs`), with the design fields
@@ -89,12 +94,12 @@ def calibrate_study_sessions(inputs) -> pd.DataFrame:
     for rf in files:
         df = read_alignment_log(inputs.record(rf.path), **study.reader_options())
         X = markers_in_head(
-            df[["head_x_m", "head_y_m", "head_z_m"]].to_numpy(),
-            df[["head_qw", "head_qx", "head_qy", "head_qz"]].to_numpy(),
-            df[["marker_x_m", "marker_y_m", "marker_z_m"]].to_numpy(),
+            _columns(df, ("head_x_m", "head_y_m", "head_z_m")),
+            _columns(df, ("head_qw", "head_qx", "head_qy", "head_qz")),
+            _columns(df, ("marker_x_m", "marker_y_m", "marker_z_m")),
         )
         X_list.append(X)
-        x_list.append(df[["u_px", "v_px"]].to_numpy(float))
+        x_list.append(_columns(df, ("u_px", "v_px")))
         m = {"session": rf.trial, "source": rf.rel, **rf.fields}
         side = rf.path.with_suffix(".json")
         if side.exists():
