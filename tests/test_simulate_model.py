@@ -307,3 +307,29 @@ def test_timestamp_jitter_is_bounded_and_monotonic():
     dt = np.diff(m.t_s)
     assert np.all(dt > 0)
     assert np.abs(m.t_s - np.arange(n) / 100.0 - (m.t_s[0] - 0)).max() <= 0.4 / 100.0 + 1e-12
+
+
+def test_component_rotation_and_norms_equal_quat_rotate_and_linalg_norm_to_the_bit():
+    """The simulator's rotation of vectors by quaternions a component at a time, and its row
+    norms, against pipeline.geometry.quaternion.quat_rotate and np.linalg.norm (the
+    references): the same bits on non-unit quaternions, NaN rows, a broadcast vector and
+    zeros of both signs; sensor_from_eye gives eye - quat_rotate(q, e) exactly."""
+    from pipeline.geometry.quaternion import quat_rotate
+    from pipeline.simulate._quatcols import norm3, norm4, rotate
+    from pipeline.simulate.eye import sensor_from_eye
+
+    rng = np.random.default_rng(5)
+    q = rng.normal(size=(3000, 4)) * rng.uniform(0.5, 2.0, size=(3000, 1))
+    q[7] = np.nan
+    q[8, 2] = np.nan
+    q[9] = [1.0, -0.0, 0.0, -0.0]
+    v = rng.normal(size=(3000, 3))
+    for vec in (v, np.broadcast_to(np.array([0.03, -0.02, -0.08]), v.shape)):
+        ref = quat_rotate(q, vec)
+        got = np.stack(rotate(q, vec), axis=-1)
+        assert got.tobytes() == ref.tobytes()
+    assert norm4(*q.T).tobytes() == np.linalg.norm(q, axis=-1).tobytes()
+    assert norm3(*v.T).tobytes() == np.linalg.norm(v, axis=-1).tobytes()
+    e = np.array([0.0317, -0.02, -0.08])
+    ref = v - quat_rotate(q, np.broadcast_to(e, v.shape))
+    assert sensor_from_eye(v, q, e).tobytes() == ref.tobytes()

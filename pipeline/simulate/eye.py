@@ -71,8 +71,19 @@ def eye_from_sensor(sensor_m: np.ndarray, quat: np.ndarray, offset_m: np.ndarray
 
 
 def sensor_from_eye(eye_m: np.ndarray, quat: np.ndarray, offset_m: np.ndarray) -> np.ndarray:
-    """``s = eye - R(q) e``: where the sensor is when the eye is at ``eye_m``."""
-    from ..geometry.quaternion import quat_rotate
+    """``s = eye - R(q) e``: where the sensor is when the eye is at ``eye_m`` (``R(q) e`` a
+    component at a time, :func:`pipeline.simulate._quatcols.rotate`: the bits of
+    ``quat_rotate``)."""
+    from ._quatcols import rotate
 
+    eye = np.asarray(eye_m, float)
     off = np.broadcast_to(np.asarray(offset_m, float), np.shape(eye_m))
-    return np.asarray(eye_m, float) - quat_rotate(quat, off)
+    if eye.ndim != 2 or eye.shape[-1] != 3 or np.shape(quat) != (len(eye), 4):
+        from ..geometry.quaternion import quat_rotate
+
+        return eye - quat_rotate(quat, off)
+    r = rotate(quat, off)
+    out = np.empty_like(eye)
+    for k in range(3):
+        np.subtract(eye[:, k], r[k], out=out[:, k])
+    return out

@@ -32,10 +32,10 @@ import pandas as pd
 from .. import paths
 from ..confine import inside
 from ..errors import InputError
-from ..geometry.quaternion import quat_rotate
 from ..store import provenance, temp_dir, write_json, write_parquet
 from ..study import Study, expected_cells, load_study, pattern_fields
 from . import writers
+from ._quatcols import norm3, rotate
 from .aiming import (
     direction_from_angles,
     head_rotation_quaternions,
@@ -357,8 +357,10 @@ def _hmd_trial(cfg, acfg, sp, e_off, d, rng, fs, cell, lc):
     else:  # eyes closed / open without a task: the head faces the marker from the centre
         q = hmd_orientation(np.broadcast_to(centre, eye.shape), marker, e_off, pixel, jq)
     pos = sensor_from_eye(eye, q, e_off)
-    fwd = quat_rotate(q, np.broadcast_to(pixel - e_off, eye.shape))
-    fwd /= np.linalg.norm(fwd, axis=1, keepdims=True)
+    # quat_rotate and the row norms a component at a time (the same bits, _quatcols)
+    f0, f1, f2 = rotate(q, np.broadcast_to(pixel - e_off, eye.shape))
+    nf = norm3(f0, f1, f2)
+    fwd = np.stack([f0 / nf, f1 / nf, f2 / nf], axis=-1)
     mean = fwd.mean(axis=0)
     mean /= np.linalg.norm(mean)
     adcd = float(np.degrees(np.arccos(np.clip(fwd @ mean, -1, 1))).mean())
