@@ -114,6 +114,32 @@ def test_equivalence_is_two_one_sided_t_tests():
         equivalence(d, "v", "cond", "subject", 0.0)
 
 
+def test_tost_p_is_pingouins_bit_for_bit():
+    """tost_paired_p against pingouin.tost(paired=True) itself: the same p to the bit on
+    random pairs (small and large n, differences inside and outside the margin), pairs with a
+    missing value, and a shifted series equal to the other (NaN)."""
+    import pingouin as pg
+
+    from pipeline.stats.reliability import tost_paired_p
+
+    rng = np.random.default_rng(12)
+    cases = []
+    for n in (3, 5, 12, 40):
+        for shift in (0.0, 0.5, 3.0):
+            a = rng.normal(10, 2, n)
+            cases.append((a + shift + rng.normal(0, 1, n), a, float(rng.uniform(0.2, 2.0))))
+    x = rng.normal(size=9)
+    y = x + rng.normal(size=9)
+    x[2], y[5] = np.nan, np.nan
+    cases.append((x, y, 0.7))
+    cases.append((np.array([1.0, 2.0, 4.0]), np.array([2.0, 3.0, 5.0]), 1.0))  # x + 1 == y
+    for x, y, bound in cases:
+        want = float(pg.tost(x, y, bound=bound, paired=True)["pval"].iloc[0])
+        got = float(tost_paired_p(x, y, bound))
+        assert got == want or (np.isnan(got) and np.isnan(want))
+    assert np.isnan(tost_paired_p(np.array([1.0, 2.0, 4.0]), np.array([2.0, 3.0, 5.0]), 1.0))
+
+
 def test_intervals_agree_with_pingouins_rounded_ones():
     # pingouin's documentation example (its 'icc' data set, 8 wines x 4 judges): pingouin
     # prints the intervals rounded to two decimals

@@ -356,6 +356,25 @@ def reliability_tests(rel: dict, name: str, unit: str = "") -> list[TestResult]:
     return out
 
 
+def tost_paired_p(x, y, bound: float):
+    """The p of ``pingouin.tost(x, y, bound, paired=True)``, without importing pingouin
+    (about half a CPU second): the larger of the p of the one-sided paired t-tests of
+    ``x + bound`` > ``y`` and ``x - bound`` < ``y`` (``scipy.stats.ttest_rel``, the calls
+    pingouin's ``ttest`` makes, in its order), on the pairs without a missing value; a shifted
+    series equal to ``y`` gives NaN, as in pingouin."""
+    from scipy import stats as sst
+
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    keep = ~(np.isnan(x) | np.isnan(y))
+    x, y = x[keep], y[keep]
+    up, down = x + bound, x - bound
+    p_up = np.nan if np.array_equal(up, y) else sst.ttest_rel(up, y, alternative="greater").pvalue
+    p_down = (
+        np.nan if np.array_equal(down, y) else sst.ttest_rel(down, y, alternative="less").pvalue
+    )
+    return max(p_up, p_down)
+
+
 def equivalence(
     data: pd.DataFrame,
     dv: str,
@@ -366,14 +385,13 @@ def equivalence(
     alpha: float = 0.05,
     name: str | None = None,
 ) -> TestResult:
-    """Paired two one-sided tests (TOST, ``pingouin.tost``) that two levels of ``within``
-    differ in ``dv`` by less than ``margin`` (in the unit of ``dv``).
+    """Paired two one-sided tests (TOST; ``pingouin.tost``'s p, :func:`tost_paired_p`) that
+    two levels of ``within`` differ in ``dv`` by less than ``margin`` (in the unit of ``dv``).
 
     Each subject contributes one value per level (trials averaged); subjects missing a level
     are dropped. ``levels``: the two levels compared (default: the first two present). The
     p value is the larger of the two one-sided p; equivalence is declared when p < alpha.
     The effect size is the mean difference (B - A) with its (1 - 2 alpha) interval."""
-    import pingouin as pg
     from scipy import stats as sst
 
     if not (np.isfinite(margin) and margin > 0):
@@ -392,8 +410,7 @@ def equivalence(
     n = len(a)
     if n < 3:
         raise InputError(f"equivalence needs at least 3 complete subjects, have {n}", key=subject)
-    res = pg.tost(b, a, bound=float(margin), paired=True)
-    p = float(res["pval"].iloc[0])
+    p = float(tost_paired_p(b, a, float(margin)))
     d = b - a
     se = d.std(ddof=1) / math.sqrt(n)
     tq = sst.t.ppf(1 - alpha, n - 1)
