@@ -333,3 +333,31 @@ def test_component_rotation_and_norms_equal_quat_rotate_and_linalg_norm_to_the_b
     e = np.array([0.0317, -0.02, -0.08])
     ref = v - quat_rotate(q, np.broadcast_to(e, v.shape))
     assert sensor_from_eye(v, q, e).tobytes() == ref.tobytes()
+
+
+def _look_rotation_rows(forward, up=(0.0, 0.0, 1.0)):
+    """look_rotation as rows of vectors (the earlier form): np.linalg.norm, np.cross, stack."""
+    f = np.asarray(forward, float)
+    f = f / np.linalg.norm(f, axis=-1, keepdims=True)
+    x = np.cross(f, np.broadcast_to(np.asarray(up, float), f.shape))
+    x /= np.linalg.norm(x, axis=-1, keepdims=True)
+    z = np.cross(x, f)
+    return np.stack([x, f, z], axis=-1)
+
+
+def test_look_rotation_a_component_at_a_time_equals_the_row_form_to_the_bit():
+    """look_rotation against the row form above (np.linalg.norm, np.cross, np.stack: the
+    reference) for (N, 3), (1, 3) and (3,) directions, a per-row up and NaN and zero rows."""
+    from pipeline.simulate.aiming import look_rotation
+
+    rng = np.random.default_rng(2)
+    f = rng.normal(size=(4000, 3))
+    f[5] = np.nan
+    f[6] = 0.0
+    f[7] = [0.0, -0.0, 1.0]
+    ups = rng.normal(size=(4000, 3))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for args in ((f,), (f[:1],), (f[3],), (f, ups), (f, (1.0, 0.0, 0.0))):
+            got, ref = look_rotation(*args), _look_rotation_rows(*args)
+            assert got.shape == ref.shape
+            assert got.tobytes() == ref.tobytes()

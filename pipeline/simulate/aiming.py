@@ -23,6 +23,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..geometry.quaternion import matrix_to_quat, quat_multiply, rotation_to_quat
+from ._quatcols import norm3
 from .sway import lowpass_noise
 
 __all__ = [
@@ -62,19 +63,25 @@ def look_rotation(forward: np.ndarray, up: np.ndarray = UP) -> np.ndarray:
     ``x = f × u / |f × u|``, ``y = f``, ``z = x × y`` (a right-handed orthonormal frame).
     """
     f = np.asarray(forward, float)
-    f = f / np.linalg.norm(f, axis=-1, keepdims=True)
-    x = _cross(f, np.broadcast_to(np.asarray(up, float), f.shape))
-    x /= np.linalg.norm(x, axis=-1, keepdims=True)
-    z = _cross(x, f)
-    return np.stack([x, f, z], axis=-1)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` along the last axis: the products and differences ``np.cross`` computes
-    (``a1 b2 - a2 b1``, ...), without its axis handling."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+    u = np.broadcast_to(np.asarray(up, float), f.shape)
+    # a component at a time: the products, differences and in-order row norms of
+    # np.linalg.norm and np.cross on (..., 3) rows (a1 b2 - a2 b1, ...), without their
+    # reductions and stacks
+    n = norm3(f[..., 0], f[..., 1], f[..., 2])
+    f0, f1, f2 = f[..., 0] / n, f[..., 1] / n, f[..., 2] / n
+    x0 = f1 * u[..., 2] - f2 * u[..., 1]
+    x1 = f2 * u[..., 0] - f0 * u[..., 2]
+    x2 = f0 * u[..., 1] - f1 * u[..., 0]
+    n = norm3(x0, x1, x2)
+    x0, x1, x2 = x0 / n, x1 / n, x2 / n
+    out = np.empty(f.shape + (3,))
+    for i, (a, b) in enumerate(((x0, f0), (x1, f1), (x2, f2))):
+        out[..., i, 0] = a
+        out[..., i, 1] = b
+    out[..., 0, 2] = x1 * f2 - x2 * f1
+    out[..., 1, 2] = x2 * f0 - x0 * f2
+    out[..., 2, 2] = x0 * f1 - x1 * f0
+    return out
 
 
 def jitter_quaternions(
