@@ -135,6 +135,7 @@ def test_every_analysis_declares_a_consistent_contract():
                 x in ("ingested", "preprocessed", "raw")
                 or x.startswith("param:")
                 or x in analyses.REGISTRY
+                or (x.endswith("?") and x[:-1] in analyses.REGISTRY)  # optional analysis
                 or re.fullmatch(r"[\w.-]+/\w+", x)
             ), (name, x)
         names = [p.name for p in mod.PARAMETERS]
