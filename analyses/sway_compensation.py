@@ -145,7 +145,12 @@ def run(study, params: dict, inputs) -> AnalysisResult:
     names = A.grouped(samples).names
     win = study.design.get("trial_window_s")
     start_s = win[0] if win else None
-    with reader.alongside(_bins_and_tests, samples, names, dist, n_bins, width, start_s) as side:
+    # scipy.optimize: the tests' scipy.stats imports it, and so do the per-trial measures
+    # (the vMF concentration of a spread trial): once, before the fork, when there is one
+    side = reader.alongside(
+        _bins_and_tests, samples, names, dist, n_bins, width, start_s, preload=("scipy.optimize",)
+    )
+    with side:
         table = A.trial_measures(samples, trials, opts, compensate=True)
         opts.update(A.roles(study, {}, opts, table))
         dt = A.aiming_trials(table, opts)

@@ -173,7 +173,9 @@ def _child(fn, args, kwargs, inbox: int, outbox: int, parent: int) -> None:
 class Job:
     """One call of ``fn(receive, *args, **kwargs)``, in a child process or deferred."""
 
-    def __init__(self, fn: Callable, args: tuple, kwargs: dict, fork: bool):
+    def __init__(
+        self, fn: Callable, args: tuple, kwargs: dict, fork: bool, preload: tuple[str, ...] = ()
+    ):
         self._fn, self._args, self._kwargs = fn, args, kwargs
         self._sent: list = []
         self._done = False
@@ -184,6 +186,10 @@ class Job:
         self.written: list[str] = []
         self.read: list[str] = []
         if fork and hasattr(os, "fork"):
+            import importlib
+
+            for m in preload:  # needed by both processes: imported once, before the fork
+                importlib.import_module(m)
             self._start()
 
     @property
@@ -288,7 +294,10 @@ class Job:
         self.cancel()
 
 
-def start(fn: Callable, *args, fork: bool | None = None, **kwargs) -> Job:
+def start(
+    fn: Callable, *args, fork: bool | None = None, preload: tuple[str, ...] = (), **kwargs
+) -> Job:
     """``fn(receive, *args, **kwargs)`` in a forked child when a CPU is spare (``fork``:
-    decide instead of :func:`spare_cpus`), otherwise when :meth:`Job.result` is called."""
-    return Job(fn, args, kwargs, spare_cpus() > 0 if fork is None else bool(fork))
+    decide instead of :func:`spare_cpus`), otherwise when :meth:`Job.result` is called.
+    ``preload``: modules both processes will import, imported before the fork (once)."""
+    return Job(fn, args, kwargs, spare_cpus() > 0 if fork is None else bool(fork), preload)

@@ -542,11 +542,12 @@ class Inputs:
 
         return study_path(self.study, str(v), f"analysis.{param}")
 
-    def alongside(self, fn: Callable, *args, **kwargs):
+    def alongside(self, fn: Callable, *args, preload: tuple[str, ...] = (), **kwargs):
         """``fn(receive, *args, **kwargs)`` computed alongside the analysis, in a forked child
         process while the runner has a CPU to spare, otherwise here when its result is asked
-        for (:mod:`pipeline.alongside`: the same values either way). The files the child
-        wrote and read are recorded as this analysis's once its result has been taken."""
+        for (:mod:`pipeline.alongside`: the same values either way; ``preload``: modules
+        both processes import, imported once before the fork). The files the child wrote
+        and read are recorded as this analysis's once its result has been taken."""
         from . import alongside
 
         inputs = self
@@ -559,7 +560,7 @@ class Inputs:
                     inputs.written_paths.update(Path(p) for p in self.written)
                     inputs.opened_paths.update(Path(p) for p in self.read)
 
-        return _Job(fn, args, kwargs, alongside.spare_cpus() > 0)
+        return _Job(fn, args, kwargs, alongside.spare_cpus() > 0, preload)
 
     def provenance(self) -> list[dict]:
         """``[{"path", "sha256"}]`` of every file read, sorted."""

@@ -154,3 +154,21 @@ def test_the_runner_records_what_the_child_wrote(project):
     assert "reports/tiny/figures/from_child.txt" in o.written
     man = read_manifest("tiny", "analysis:x")
     assert "reports/tiny/figures/from_child.txt" in man["outputs"]
+
+
+def _has_module(receive, name):
+    import sys
+
+    return name in sys.modules
+
+
+def test_preloaded_modules_are_imported_before_the_fork_only_when_it_forks():
+    import sys
+
+    sys.modules.pop("colorsys", None)
+    job = alongside.start(_has_module, "colorsys", fork=False, preload=("colorsys",))
+    assert "colorsys" not in sys.modules  # not forking: nothing imported ahead
+    assert job.result() is False
+    job = alongside.start(_has_module, "colorsys", fork=True, preload=("colorsys",))
+    assert "colorsys" in sys.modules  # imported here, before the fork
+    assert job.result() is True  # and so the child has it without importing it again
