@@ -107,7 +107,9 @@ def run(study, params: dict, inputs) -> AnalysisResult:
         ss = np.random.SeedSequence([int(o["seed"]), 4])
         for dv, child in zip(MEASURES, ss.spawn(len(MEASURES))):
             s1, s2 = child.spawn(2)
-            cmp = compare(tm, dv, o["viewing"], subject=o["subject"], n_boot=n_boot, seed=s1)
+            cmp = compare(
+                tm, dv, o["viewing"], subject=o["subject"], n_boot=n_boot, seed=s1, posthoc=False
+            )
             if cmp.reason:
                 na[f"{dv} across {o['viewing']}"] = cmp.reason
             found = cmp.tests[:1]  # the omnibus test of the design

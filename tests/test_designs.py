@@ -116,6 +116,41 @@ def test_between_subjects_three_groups_kruskal_on_subject_means():
     assert design_of(d, factors=["vision", "group"]).kind == "mixed"
 
 
+def test_without_posthoc_only_the_omnibus_test_the_same_values():
+    """posthoc=False (three or more levels) gives the omnibus test alone - Friedman within,
+    Kruskal-Wallis between and for one subject's trials - with the same statistic, p and
+    bootstrap interval as the full comparison's first test (the pairs draw from their own
+    seed); the statistics are scipy's."""
+    groups = {f"{i + 1:02d}": "abc"[i % 3] for i in range(9)}
+    within = _trials(6, ["a", "b", "c"], 3, seed=5)
+    between = _trials(9, ["open", "closed"], 2, seed=7, between=groups)
+    one = _trials(1, ["a", "b", "c"], 3, seed=4)
+    m = within.groupby(["subject", "vision"])["sp"].mean().unstack()
+    g = between.groupby(["subject", "group"])["sp"].mean().reset_index()
+    cases = [
+        (within, "vision", "Friedman", sst.friedmanchisquare(m["a"], m["b"], m["c"])),
+        (
+            between,
+            "group",
+            "Kruskal-Wallis",
+            sst.kruskal(*[g.loc[g.group == x, "sp"] for x in "abc"]),
+        ),
+        (
+            one,
+            "vision",
+            "Kruskal-Wallis",
+            sst.kruskal(*[one.loc[one.vision == x, "sp"] for x in "abc"]),
+        ),
+    ]
+    for d, factor, test, ref in cases:
+        full = compare(d, "sp", factor, n_boot=50, seed=3)
+        omni = compare(d, "sp", factor, n_boot=50, seed=3, posthoc=False)
+        assert len(full.tests) == 4 and len(omni.tests) == 1 and omni.tests[0].test == test
+        assert omni.tests[0].as_dict() == full.tests[0].as_dict()
+        assert omni.tests[0].statistic == pytest.approx(ref.statistic)
+        assert omni.tests[0].ci_low <= omni.tests[0].ci_high
+
+
 def test_describe_averages_units_first():
     d = _trials(3, ["a", "b"], 2, seed=8)
     t = describe(d, "sp", "vision", unit="subject")

@@ -158,13 +158,18 @@ def _label(t, unit_text: str, note: str):
     return t
 
 
-def _independent(data, dv, factor, units, n_boot, seed, name, unit_text, note) -> list:
-    """Mann-Whitney (2 groups) or Kruskal-Wallis plus Holm pairs, one value per unit."""
+def _independent(
+    data, dv, factor, units, n_boot, seed, name, unit_text, note, posthoc=True
+) -> list:
+    """Mann-Whitney (2 groups) or Kruskal-Wallis plus Holm pairs (``posthoc``), one value per
+    unit."""
     k = data[factor].nunique()
     s1, s2 = _ss(seed).spawn(2)
     tests = []
     if k >= 3:
         tests.append(kruskal(data, dv, factor, n_boot=n_boot, seed=s1, name=f"{name} ({units})"))
+        if not posthoc:
+            return [_label(t, unit_text, note) for t in tests]
     pw = pairwise_nonparametric(
         data, dv, between=factor, n_boot=n_boot, seed=s2, padjust="holm" if k >= 3 else "none"
     )
@@ -186,6 +191,7 @@ def compare(
     n_boot: int = 2000,
     seed=0,
     name: str | None = None,
+    posthoc: bool = True,
 ) -> Comparison:
     """Test ``dv`` across the levels of ``factor`` as the design of ``data`` allows.
 
@@ -195,6 +201,9 @@ def compare(
         Tidy, one row per trial, with ``subject``, ``factor`` and ``dv`` columns.
     between : sequence of str
         The study's between-subjects factors (so that a mixed design is named as such).
+    posthoc : bool
+        False: with three or more levels only the omnibus test (its value does not change:
+        the pairs draw from their own seed).
 
     Returns
     -------
@@ -246,6 +255,7 @@ def compare(
             f"trials of one subject (N = {n})",
             f"single-subject inference: the {n} trials of one subject are "
             f"the units; it does not generalise to a population",
+            posthoc,
         )
         return Comparison(tests, design, factor, "trials")
     role = factor_role(d, factor, subject)
@@ -268,6 +278,7 @@ def compare(
             name,
             f"subjects (N = {n})",
             f"between subjects: one mean per subject (repetitions averaged), N = {n}",
+            posthoc,
         )
         return Comparison(tests, design, factor, "between")
     m = unit_means(d, dv, subject, [factor])
@@ -282,7 +293,14 @@ def compare(
         f"N = {n} complete subjects"
     )
     tests = compare_within(
-        m, dv, factor, subject, n_boot=n_boot, seed=seed, name=f"{name} (within subjects)"
+        m,
+        dv,
+        factor,
+        subject,
+        n_boot=n_boot,
+        seed=seed,
+        name=f"{name} (within subjects)",
+        posthoc=posthoc,
     )
     return Comparison(
         [_label(t, f"subjects (N = {n})", note) for t in tests], design, factor, "within"

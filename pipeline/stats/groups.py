@@ -603,12 +603,14 @@ def compare_within(
     seed=0,
     ci_level: float = 0.95,
     name: str | None = None,
+    posthoc: bool = True,
 ) -> list[TestResult]:
     """One within-subject comparison of ``dv`` across ``within`` on subject means.
 
-    Three or more levels: the Friedman test, then Holm-adjusted Wilcoxon signed-rank pairs.
-    Two levels: the Wilcoxon signed-rank test alone - one test for one question (a Friedman
-    test of two levels is a sign test and would disagree with it).
+    Three or more levels: the Friedman test, then Holm-adjusted Wilcoxon signed-rank pairs
+    (``posthoc=False``: the Friedman test alone, the same value: the pairs draw from their own
+    seed). Two levels: the Wilcoxon signed-rank test alone - one test for one question (a
+    Friedman test of two levels is a sign test and would disagree with it).
     """
     ss = _ss(seed)
     a, b = ss.spawn(2)
@@ -642,6 +644,8 @@ def compare_within(
             name=name or f"{dv} across {within}",
         )
     ]
+    if not posthoc:
+        return out
     pw = pairwise_nonparametric(
         data, dv, within=within, subject=subject, n_boot=n_boot, seed=b, ci_level=ci_level
     )
