@@ -515,3 +515,51 @@ def test_a_file_where_the_study_data_folder_belongs_is_refused_by_name(project):
     with study_lock("demo") as path:  # gone: the folder is made and the lock taken
         assert path == project / "data" / "demo" / ".lock" and path.is_file()
     assert not (project / "data" / "demo").exists()  # emptied folders removed on release
+
+
+def test_sha_if_exists_is_sha_with_one_stat(tmp_path):
+    """A file's hash is its sha256 (hashlib, the reference), a folder's that of
+    HashCache.sha, a missing path None; a changed file is hashed again."""
+    cache = HashCache(tmp_path / ".hashes.json")
+    f = tmp_path / "a.bin"
+    f.write_bytes(b"boresight")
+    assert cache.sha_if_exists(str(f)) == hashlib.sha256(b"boresight").hexdigest()
+    assert cache.sha_if_exists(str(f)) == cache.sha(f)
+    f.write_bytes(b"boresight, longer")
+    assert cache.sha_if_exists(str(f)) == hashlib.sha256(b"boresight, longer").hexdigest()
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "x.txt").write_text("x")
+    assert cache.sha_if_exists(str(tmp_path / "d")) == cache.sha(tmp_path / "d")
+    assert cache.sha_if_exists(str(tmp_path / "missing")) is None
+    assert cache.sha_if_exists(str(f / "under_a_file")) is None
+
+
+def test_rel_is_relative_to_the_resolved_root(tmp_path, monkeypatch):
+    """rel() by string prefix equals Path.relative_to of the resolved paths (the reference),
+    for a file inside, the root itself, a sibling whose name starts like the root, a path
+    outside and one through a symbolic link into the root."""
+    from pipeline.run.hashing import resolved
+    from pipeline.run.manifest import rel
+
+    root = tmp_path / "proj"
+    (root / "data").mkdir(parents=True)
+    (tmp_path / "projX").mkdir()
+    (tmp_path / "link").symlink_to(root / "data")
+    monkeypatch.setenv("BORESIGHT_ROOT", str(root))
+
+    def ref(p):
+        try:
+            return resolved(p).relative_to(resolved(root)).as_posix()
+        except ValueError:
+            return str(p)
+
+    cases = [
+        root / "data" / "x.json",
+        root,
+        tmp_path / "projX" / "y",
+        Path("/somewhere/else.txt"),
+        tmp_path / "link" / "z.parquet",
+    ]
+    got = [rel(p) for p in cases]
+    assert got == [ref(p) for p in cases]
+    assert got[:2] == ["data/x.json", "."] and got[4] == "data/z.parquet"

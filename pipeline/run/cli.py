@@ -51,8 +51,8 @@ def register(sub) -> None:
         type=int,
         metavar="N",
         help="run up to N stages at once, in worker processes (default: $BORESIGHT_JOBS, "
-        "or the usable CPUs, at most 4; 1 runs every stage in this process); the results "
-        "do not depend on it",
+        "or the usable CPUs, at most 4; 1 runs every stage, and every part of one, in this "
+        "process); the results do not depend on it",
     )
     p.set_defaults(func=_run)
 

@@ -24,6 +24,7 @@ import ast
 import hashlib
 import json
 import os
+import stat
 from functools import cache
 from pathlib import Path
 
@@ -100,6 +101,22 @@ class HashCache:
         self.table[k] = stamp + [d]
         self.dirty = True
         return d
+
+    def sha_if_exists(self, p: str) -> str | None:
+        """:meth:`sha` of ``p``, or None when nothing is there: one ``stat`` decides (a
+        check of hundreds of outputs, the raw logs a simulation wrote, asked for three)."""
+        try:
+            st = os.stat(p)
+        except (FileNotFoundError, NotADirectoryError):
+            return None
+        if stat.S_ISDIR(st.st_mode):
+            return self.sha(Path(p))
+        k = str(resolved(p))
+        stamp = [st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino]
+        rec = self.table.get(k)
+        if isinstance(rec, list) and len(rec) == 5 and rec[:4] == stamp:
+            return rec[4]
+        return self._file(Path(p))
 
     def forget(self, p: Path) -> None:
         self.table.pop(str(resolved(p)), None)

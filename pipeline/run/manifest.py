@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from pathlib import Path
 
 from .. import __version__, paths
@@ -39,8 +40,13 @@ def stage_key(inputs: dict, params, code: str) -> str:
 
 def rel(p: Path) -> str:
     """Path relative to the project root (as given when outside it)."""
+    real, root = str(resolved(p)), str(resolved(paths.root()))
+    if os.sep == "/":  # both resolved: relative_to is the prefix rule (no Path objects)
+        if real.startswith(root.rstrip("/") + "/"):
+            return real[len(root.rstrip("/")) + 1 :]
+        return "." if real == root else str(p)
     try:
-        return resolved(p).relative_to(resolved(paths.root())).as_posix()
+        return Path(real).relative_to(root).as_posix()
     except ValueError:
         return str(p)
 
@@ -68,12 +74,13 @@ def check_stage(st: Study, stage: Stage, cache: HashCache) -> tuple[bool, str, d
         return False, f"inputs not ready ({e.message})", {}
     inputs = {}
     for p in files:
-        if not Path(p).exists():
+        got = cache.sha_if_exists(os.fspath(p))
+        if got is None:
             if p in stage.optional:
                 inputs[rel(p)] = "absent"
                 continue
             return False, f"input missing: {rel(p)}", {}
-        inputs[rel(p)] = cache.sha(p)
+        inputs[rel(p)] = got
     code = code_version(stage.code)
     key = stage_key(inputs, stage.params, code)
     man = read_manifest(st.name, stage.name)
@@ -100,12 +107,12 @@ def check_stage(st: Study, stage: Stage, cache: HashCache) -> tuple[bool, str, d
     outs = man.get("outputs")
     if not isinstance(outs, dict):
         return False, "manifest without output hashes", inputs
-    root = paths.root()
+    root = os.fspath(paths.root())
     for o, sha in sorted(outs.items()):
-        p = root / o
-        if not p.exists():
+        got = cache.sha_if_exists(os.path.join(root, o))
+        if got is None:
             return False, f"output missing: {o}", inputs
-        if cache.sha(p) != sha:
+        if got != sha:
             return False, f"output changed: {o}", inputs
     return True, "up to date", inputs
 
