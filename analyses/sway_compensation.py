@@ -145,11 +145,10 @@ def run(study, params: dict, inputs) -> AnalysisResult:
     names = A.grouped(samples).names
     win = study.design.get("trial_window_s")
     start_s = win[0] if win else None
-    # scipy.optimize: the tests' scipy.stats imports it, and so do the per-trial measures
-    # (the vMF concentration of a spread trial): once, before the fork, when there is one
-    side = reader.alongside(
-        _bins_and_tests, samples, names, dist, n_bins, width, start_s, preload=("scipy.optimize",)
-    )
+    # (no preload: scipy.optimize, which the tests import, is needed here only for the vMF
+    # concentration of a spread trial; an aiming study has none, and importing it before the
+    # fork would delay the per-trial measures)
+    side = reader.alongside(_bins_and_tests, samples, names, dist, n_bins, width, start_s)
     with side:
         table = A.trial_measures(samples, trials, opts, compensate=True)
         opts.update(A.roles(study, {}, opts, table))
