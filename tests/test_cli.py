@@ -154,3 +154,28 @@ def test_command_table_matches_the_modules_and_run_loads_no_scipy(project):
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
     ).stdout
     assert out.split() == ["0", "False", "False", "False"]
+
+
+def test_python_m_pipeline_flushes_its_output_and_keeps_the_exit_status(tmp_path):
+    """``python -m pipeline`` ends without the interpreter's teardown: what it printed to a
+    pipe (block-buffered) still arrives whole, and the status is the command's (0, or 2
+    for a refused command)."""
+    import os
+    from pathlib import Path
+
+    (tmp_path / "studies").mkdir()
+    env = {
+        **os.environ,
+        "BORESIGHT_ROOT": str(tmp_path),
+        "PYTHONPATH": str(Path(__file__).resolve().parent.parent),
+    }
+    ok = subprocess.run(
+        [sys.executable, "-m", "pipeline", "list"], capture_output=True, text=True, env=env
+    )
+    assert ok.returncode == 0
+    assert "no studies under studies/" in ok.stdout
+    assert ok.stdout.rstrip().endswith("(* = will run on the next `boresight run`)")
+    bad = subprocess.run(
+        [sys.executable, "-m", "pipeline", "run", "nope"], capture_output=True, text=True, env=env
+    )
+    assert bad.returncode == 2 and "boresight: error:" in bad.stderr
