@@ -5,6 +5,7 @@ errors and death reach the parent, and the files it writes reach the stage's man
 from __future__ import annotations
 
 import os
+import threading
 import time
 
 import numpy as np
@@ -67,6 +68,9 @@ def test_an_error_in_the_child_is_raised_here_with_its_type():
 class _Unpicklable(Exception):
     def __init__(self, a, b):  # rebuilt from args=(message,) it fails
         super().__init__(f"{a}-{b}")
+        # and it holds a lock, which no pickler takes: it cannot travel even where a library
+        # (tblib, as dask's distributed installs it) pickles exceptions by their state
+        self.lock = threading.Lock()
 
 
 def _fails_oddly(receive):
