@@ -109,25 +109,47 @@ ANALYSIS_SRC = textwrap.dedent('''
 ''')
 
 
+def register_analysis(monkeypatch, tmp_path, name: str, src: str):
+    """Write ``src`` as analyses/<name>.py under ``tmp_path / "src"``, import it as
+    ``analyses.<name>`` and register it, so the runner finds it and its code version covers the
+    file. Returns the file."""
+    import analyses
+    import pipeline.run.graph as graph
+
+    pkg = tmp_path / "src"
+    (pkg / "analyses").mkdir(parents=True, exist_ok=True)
+    mod_file = pkg / "analyses" / f"{name}.py"
+    mod_file.write_text(src)
+    mod = types.ModuleType(f"analyses.{name}")
+    mod.__file__ = str(mod_file)
+    exec(compile(src, str(mod_file), "exec"), mod.__dict__)
+    monkeypatch.setitem(sys.modules, f"analyses.{name}", mod)
+    monkeypatch.setitem(analyses.REGISTRY, name, name)
+    real = graph.analysis_module_path
+    monkeypatch.setattr(graph, "analysis_module_path", lambda n: mod_file if n == name else real(n))
+    return mod_file
+
+
+def fixed_code_versions(monkeypatch, tmp_path) -> None:
+    """The stages' code versions from fixed files, so edits elsewhere in the source tree do not
+    interfere; the hash caches cleared."""
+    import pipeline.run.graph as graph
+    from pipeline.run.hashing import clear_caches
+
+    code = tmp_path / "code"
+    code.mkdir()
+    for k in graph.STAGE_MODULES:
+        (code / f"{k}.py").write_text(f"# {k}\n")
+    monkeypatch.setattr(
+        graph, "STAGE_MODULES", {k: (str(code / f"{k}.py"),) for k in graph.STAGE_MODULES}
+    )
+    clear_caches()
+
+
 def install(monkeypatch, tmp_path):
     """Patch in the CSV reader and register the demo analysis (as a real module file, so the
     runner's code version covers it)."""
-    import analyses
     import pipeline.ingest.stage as stage
-    import pipeline.run.graph as graph
 
     monkeypatch.setattr(stage, "read", fake_read)
-    pkg = tmp_path / "src"
-    (pkg / "analyses").mkdir(parents=True, exist_ok=True)
-    mod_file = pkg / "analyses" / "demo_sway.py"
-    mod_file.write_text(ANALYSIS_SRC)
-    mod = types.ModuleType("analyses.demo_sway")
-    mod.__file__ = str(mod_file)
-    exec(compile(ANALYSIS_SRC, str(mod_file), "exec"), mod.__dict__)
-    monkeypatch.setitem(sys.modules, "analyses.demo_sway", mod)
-    monkeypatch.setitem(analyses.REGISTRY, "demo_sway", "demo_sway")
-    real = graph.analysis_module_path
-    monkeypatch.setattr(
-        graph, "analysis_module_path", lambda name: mod_file if name == "demo_sway" else real(name)
-    )
-    return mod_file
+    return register_analysis(monkeypatch, tmp_path, "demo_sway", ANALYSIS_SRC)

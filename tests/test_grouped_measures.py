@@ -22,6 +22,16 @@ from pipeline.measures import sway as sw
 RTOL = 1e-12
 
 
+#: the aiming analyses' column options for the synthetic trials (subject, azimuth, elevation)
+AIM_OPTS = {
+    "subject": "subject",
+    "azimuth": "azimuth_deg",
+    "elevation": "elevation_deg",
+    "factors": ["subject"],
+    "target_distance_m": 3.0,
+}
+
+
 def _single(p, rate):
     """The per-trial reference: every measure from its own public function."""
     return {
@@ -184,13 +194,7 @@ def test_trial_measures_on_grouped_samples_equal_the_per_trial_loop(shuffle):
             "azimuth_deg": ["0", "30", "x", "60", "-30", "0"],
         }
     )
-    opts = {
-        "subject": "subject",
-        "azimuth": "azimuth_deg",
-        "elevation": "elevation_deg",
-        "factors": ["subject"],
-        "target_distance_m": 3.0,
-    }
+    opts = dict(AIM_OPTS)
     table = A.trial_measures(samples, trials, opts, compensate=True)
     assert list(table["trial"]) == [r[0] for r in tr]
     for i, (_name, _t, e, d) in enumerate(tr):
@@ -263,13 +267,7 @@ def test_trial_measures_every_column_equals_the_per_trial_functions():
     tr.append(("t99", np.arange(2) / 50.0, tr[0][2][:2], tr[0][3][:2]))
     samples = _samples_table(tr, shuffle_seed=2)
     trials = pd.DataFrame({"trial": [r[0] for r in tr], "subject": ["01", "02", "03"] * 2})
-    opts = {
-        "subject": "subject",
-        "azimuth": "azimuth_deg",
-        "elevation": "elevation_deg",
-        "factors": ["subject"],
-        "target_distance_m": 3.0,
-    }
+    opts = dict(AIM_OPTS)
     table = A.trial_measures(samples, trials, opts, compensate=True)
     assert list(table["trial"]) == [r[0] for r in tr[:-1]]  # t99 has fewer than 3 samples
     for i, (name, t, e, d) in enumerate(tr[:-1]):
@@ -430,13 +428,7 @@ def test_compensated_figure_points_from_the_kept_burn_patterns(most):
     kw = {"max_per_trial": most, "compensated": True, "distance_m": 3.0}
     fresh = A.figure_points(samples, keep, **kw)  # nothing kept yet: computed here
     trials = pd.DataFrame({"trial": [r[0] for r in tr], "subject": ["01", "02"] * 3})
-    opts = {
-        "subject": "subject",
-        "azimuth": "azimuth_deg",
-        "elevation": "elevation_deg",
-        "factors": ["subject"],
-        "target_distance_m": 3.0,
-    }
+    opts = dict(AIM_OPTS)
     A.trial_measures(samples, trials, opts, compensate=True)
     g = A.grouped(samples)
     assert A._burn_points(g, np.ones(len(g.names), bool), 3.0, most) is not None  # kept
@@ -461,13 +453,7 @@ def test_trial_measures_kept_for_the_same_table_only(monkeypatch):
     samples = _samples_table(tr)
     samples["trial"] = samples["trial"].astype("category")  # as load gives it
     trials = pd.DataFrame({"trial": [r[0] for r in tr], "subject": ["01", "02"] * 2})
-    opts = {
-        "subject": "subject",
-        "azimuth": "azimuth_deg",
-        "elevation": "elevation_deg",
-        "factors": ["subject"],
-        "target_distance_m": 3.0,
-    }
+    opts = dict(AIM_OPTS)
     calls = []
     real = am.segment_measures
     monkeypatch.setattr(am, "segment_measures", lambda *a, **k: calls.append(k) or real(*a, **k))

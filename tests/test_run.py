@@ -6,7 +6,7 @@ import json
 import os
 
 import pytest
-from runner_fixtures import install, write_demo
+from runner_fixtures import fixed_code_versions, install, write_demo
 
 from pipeline import __version__, run
 from pipeline.errors import StudyError
@@ -22,15 +22,7 @@ def demo(project, monkeypatch, tmp_path):
     write_demo(project)
     write_demo(project, name="other", seed=9)
     mod_file = install(monkeypatch, tmp_path)
-    # code versions from fixed files, so edits elsewhere in the source tree do not interfere
-    code = tmp_path / "code"
-    code.mkdir()
-    for k in graph.STAGE_MODULES:
-        (code / f"{k}.py").write_text(f"# {k}\n")
-    monkeypatch.setattr(
-        graph, "STAGE_MODULES", {k: (str(code / f"{k}.py"),) for k in graph.STAGE_MODULES}
-    )
-    clear_caches()
+    fixed_code_versions(monkeypatch, tmp_path)
     return project, mod_file
 
 

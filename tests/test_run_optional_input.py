@@ -5,17 +5,14 @@ runs that analysis before it; otherwise the entry is dropped and the reader runs
 from __future__ import annotations
 
 import json
-import sys
 import textwrap
-import types
 
 import pandas as pd
 import pytest
-from runner_fixtures import install, write_demo
+from runner_fixtures import fixed_code_versions, install, register_analysis, write_demo
 
 from pipeline import run
 from pipeline.run import graph
-from pipeline.run.hashing import clear_caches
 from pipeline.study import load_study
 
 READER_SRC = textwrap.dedent('''
@@ -41,8 +38,6 @@ READER_SRC = textwrap.dedent('''
 
 @pytest.fixture
 def two(project, monkeypatch, tmp_path):
-    import analyses
-
     write_demo(project)  # demo_sway, then demo_reader
     toml = project / "studies/demo/study.toml"
     toml.write_text(toml.read_text() + '\n[[analysis]]\nname = "demo_reader"\n')
@@ -52,25 +47,8 @@ def two(project, monkeypatch, tmp_path):
         solo.read_text().replace('name = "demo_sway"\nscale = 1.0', 'name = "demo_reader"')
     )
     install(monkeypatch, tmp_path)
-    reader = tmp_path / "src" / "analyses" / "demo_reader.py"
-    reader.write_text(READER_SRC)
-    mod = types.ModuleType("analyses.demo_reader")
-    mod.__file__ = str(reader)
-    exec(compile(READER_SRC, str(reader), "exec"), mod.__dict__)
-    monkeypatch.setitem(sys.modules, "analyses.demo_reader", mod)
-    monkeypatch.setitem(analyses.REGISTRY, "demo_reader", "demo_reader")
-    known = graph.analysis_module_path
-    monkeypatch.setattr(
-        graph, "analysis_module_path", lambda n: reader if n == "demo_reader" else known(n)
-    )
-    code = tmp_path / "code"  # code versions from fixed files (edits elsewhere do not count)
-    code.mkdir()
-    for k in graph.STAGE_MODULES:
-        (code / f"{k}.py").write_text(f"# {k}\n")
-    monkeypatch.setattr(
-        graph, "STAGE_MODULES", {k: (str(code / f"{k}.py"),) for k in graph.STAGE_MODULES}
-    )
-    clear_caches()
+    register_analysis(monkeypatch, tmp_path, "demo_reader", READER_SRC)
+    fixed_code_versions(monkeypatch, tmp_path)
     return project
 
 
