@@ -35,6 +35,8 @@ import traceback
 from collections.abc import Callable
 from typing import Any
 
+from .fileaudit import EVENTS, file_event
+
 _SPARE = [0]  #: CPUs the stage running in this process may use besides its own
 
 
@@ -100,21 +102,13 @@ _CHILD_FILES: list | None = None  #: (written, read) sets while a child records
 
 
 def _audit(event: str, args) -> None:
-    if _CHILD_FILES is None or event not in ("open", "os.rename"):
+    if _CHILD_FILES is None or event not in EVENTS:
         return
     try:
-        written, read = _CHILD_FILES
-        if event == "os.rename":
-            written.add(os.path.abspath(os.fsdecode(args[1])))
-            return
-        path, mode, flags = args
-        if path is None or isinstance(path, int):
-            return
-        if isinstance(mode, str):
-            w = any(c in mode for c in "wax+")
-        else:
-            w = isinstance(flags, int) and bool(flags & (os.O_WRONLY | os.O_RDWR | os.O_CREAT))
-        (written if w else read).add(os.path.abspath(os.fsdecode(path)))
+        got = file_event(event, args)
+        if got is not None:
+            written, read = _CHILD_FILES
+            (written if got[1] else read).add(got[0])
     except Exception:  # an audit hook must never fail the code it watches
         pass
 

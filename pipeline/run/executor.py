@@ -24,6 +24,7 @@ from pathlib import Path
 
 from .. import paths
 from ..errors import BoresightError, StudyError, in_file
+from ..fileaudit import EVENTS, file_event
 from ..lock import clean_temp, study_lock
 from ..study import Study, all_studies, load_study
 from .graph import Stage, build_stages, closure, study_order
@@ -67,25 +68,13 @@ _HOOKED = False
 
 
 def _audit(event: str, args) -> None:
-    if not _RECORDERS or event not in ("open", "os.rename"):
+    if not _RECORDERS or event not in EVENTS:
         return
     try:
-        r = _RECORDERS[-1]
-        if event == "os.rename":
-            r.written.add(os.path.abspath(os.fsdecode(args[1])))
-            return
-        path, mode, flags = args
-        if path is None or isinstance(path, int):
-            return
-        if isinstance(mode, str):
-            write = any(c in mode for c in "wax+")
-        else:
-            write = (
-                bool(flags & (os.O_WRONLY | os.O_RDWR | os.O_CREAT))
-                if isinstance(flags, int)
-                else False
-            )
-        (r.written if write else r.read).add(os.path.abspath(os.fsdecode(path)))
+        got = file_event(event, args)
+        if got is not None:
+            r = _RECORDERS[-1]
+            (r.written if got[1] else r.read).add(got[0])
     except Exception:  # an audit hook must never fail the code it watches
         pass
 

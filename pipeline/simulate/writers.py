@@ -40,6 +40,7 @@ import numpy as np
 
 from ..geometry.frames import axes_matrix
 from ..geometry.quaternion import (
+    hamilton_components,
     matrix_to_quat,
     quat_rotate,
     quat_to_rotation,
@@ -99,23 +100,9 @@ def _conjugated(q: np.ndarray, qm: tuple) -> np.ndarray:
     """``m'^* ⊗ q ⊗ m'`` of ``(N, 4)`` quaternions, a component at a time: the products and
     sums of two :func:`quat_multiply` calls, in their order, without their ``(N, 4)`` stacks
     (the same bits)."""
-    bw, bx, by, bz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    # a = m'^* = (w, -x, -y, -z), as quat_conjugate gives it
-    aw, ax, ay, az = qm[0] * 1.0, qm[1] * -1.0, qm[2] * -1.0, qm[3] * -1.0
-    rw = aw * bw - ax * bx - ay * by - az * bz
-    rx = aw * bx + ax * bw + ay * bz - az * by
-    ry = aw * by - ax * bz + ay * bw + az * bx
-    rz = aw * bz + ax * by - ay * bx + az * bw
-    cw, cx, cy, cz = qm
-    return np.stack(
-        [
-            rw * cw - rx * cx - ry * cy - rz * cz,
-            rw * cx + rx * cw + ry * cz - rz * cy,
-            rw * cy - rx * cz + ry * cw + rz * cx,
-            rw * cz + rx * cy - ry * cx + rz * cw,
-        ],
-        axis=-1,
-    )
+    b = (q[..., 0], q[..., 1], q[..., 2], q[..., 3])
+    a = (qm[0] * 1.0, qm[1] * -1.0, qm[2] * -1.0, qm[3] * -1.0)  # m'^*, as quat_conjugate gives it
+    return np.stack(hamilton_components(hamilton_components(a, b), qm), axis=-1)
 
 
 def head_markers(pos_m: np.ndarray, quat: np.ndarray, markers: dict | None = None) -> dict:
