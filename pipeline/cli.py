@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+from typing import NoReturn
 
 from . import __version__
 from .errors import BoresightError
@@ -90,5 +92,32 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def console() -> NoReturn:
+    """The ``boresight`` command (and ``python -m pipeline``): :func:`main`, then :func:`end`."""
+    end(main())
+
+
+def end(rc: int) -> NoReturn:
+    """End the process once the command has returned ``rc``: the exit handlers run and the
+    output is flushed as in a normal exit, but the interpreter's teardown of every module and
+    object (half a second after a run that held a study's tables) is skipped. A thread that a
+    normal exit would wait for (not a daemon) gets the normal exit."""
+    import atexit
+    import logging
+    import threading
+
+    main_thread = threading.main_thread()
+    if any(t is not main_thread and not t.daemon and t.is_alive() for t in threading.enumerate()):
+        sys.exit(rc)
+    atexit._run_exitfuncs()
+    logging.shutdown()
+    for s in (sys.stdout, sys.stderr):
+        try:
+            s.flush()
+        except Exception:
+            pass
+    os._exit(rc)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

@@ -5,6 +5,7 @@ import sys
 import textwrap
 
 import pandas as pd
+import pytest
 
 from pipeline.cli import main, nest_options, parse_option
 from pipeline.store import read_provenance
@@ -156,10 +157,24 @@ def test_command_table_matches_the_modules_and_run_loads_no_scipy(project):
     assert out.split() == ["0", "False", "False", "False"]
 
 
-def test_python_m_pipeline_flushes_its_output_and_keeps_the_exit_status(tmp_path):
-    """``python -m pipeline`` ends without the interpreter's teardown: what it printed to a
-    pipe (block-buffered) still arrives whole, and the status is the command's (0, or 2
-    for a refused command)."""
+def test_the_boresight_command_is_the_console_entry():
+    """The installed ``boresight`` script calls :func:`pipeline.cli.console` (which ends
+    without the teardown, as ``python -m pipeline`` does), not ``main``."""
+    from importlib.metadata import entry_points
+
+    (ep,) = [e for e in entry_points(group="console_scripts") if e.name == "boresight"]
+    assert ep.value == "pipeline.cli:console"
+
+
+@pytest.mark.parametrize(
+    "command",
+    [["-m", "pipeline"], ["-c", "import sys; from pipeline.cli import console; console()"]],
+    ids=["python -m pipeline", "console entry"],
+)
+def test_python_m_pipeline_flushes_its_output_and_keeps_the_exit_status(tmp_path, command):
+    """``python -m pipeline`` and the ``boresight`` script end without the interpreter's
+    teardown: what they printed to a pipe (block-buffered) still arrives whole, and the
+    status is the command's (0, or 2 for a refused command)."""
     import os
     from pathlib import Path
 
@@ -169,13 +184,11 @@ def test_python_m_pipeline_flushes_its_output_and_keeps_the_exit_status(tmp_path
         "BORESIGHT_ROOT": str(tmp_path),
         "PYTHONPATH": str(Path(__file__).resolve().parent.parent),
     }
-    ok = subprocess.run(
-        [sys.executable, "-m", "pipeline", "list"], capture_output=True, text=True, env=env
-    )
+    ok = subprocess.run([sys.executable, *command, "list"], capture_output=True, text=True, env=env)
     assert ok.returncode == 0
     assert "no studies under studies/" in ok.stdout
     assert ok.stdout.rstrip().endswith("(* = will run on the next `boresight run`)")
     bad = subprocess.run(
-        [sys.executable, "-m", "pipeline", "run", "nope"], capture_output=True, text=True, env=env
+        [sys.executable, *command, "run", "nope"], capture_output=True, text=True, env=env
     )
     assert bad.returncode == 2 and "boresight: error:" in bad.stderr

@@ -202,3 +202,44 @@ def test_two_jobs_killed_and_resumed_write_the_bytes_of_one(tmp_path, monkeypatc
     again = run.run_all(jobs=2)
     assert {v for r in again for v in r.status.values()} == {"skipped"}
     assert {p for r in again for p in r.process.values()} == set()
+
+
+@pytest.mark.skipif(
+    "forkserver" not in __import__("multiprocessing").get_all_start_methods(),
+    reason="no fork server on this platform",
+)
+def test_warm_up_starts_the_server_the_workers_fork_from(tmp_path, monkeypatch):
+    """The fork server started before planning is the one the pool's workers come from
+    (their parent process), with the preloaded modules already imported (scipy.stats: not
+    imported by the worker's own code before a stage runs)."""
+    from multiprocessing import forkserver
+
+    monkeypatch.setenv("BORESIGHT_ROOT", str(tmp_path))
+    assert parallel.warm_up() is True
+    server = forkserver._forkserver._forkserver_pid
+    assert server is not None
+    pool = parallel._pool(1)
+    try:
+        parent = pool.submit(os.getppid).result(timeout=120)
+        preloaded = pool.submit(_imported, "scipy.stats").result(timeout=120)
+    finally:
+        pool.shutdown()
+    assert parent == server
+    assert preloaded is True
+
+
+def _imported(name: str) -> bool:
+    return name in sys.modules
+
+
+def test_first_run_is_a_report_never_built(tmp_path, monkeypatch):
+    """Fork-server warm-up is decided by whether a study's report manifest exists."""
+    from pipeline.run.executor import first_run
+    from pipeline.run.manifest import manifest_path
+
+    monkeypatch.setenv("BORESIGHT_ROOT", str(tmp_path))
+    assert first_run("demo") is True
+    p = manifest_path("demo", "report")
+    p.parent.mkdir(parents=True)
+    p.write_text("{}")
+    assert first_run("demo") is False

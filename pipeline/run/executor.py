@@ -404,6 +404,11 @@ def run_all(
     return runs
 
 
+def first_run(study: str) -> bool:
+    """The study's report has never been built in this project root (every stage will run)."""
+    return not manifest_path(study, "report").is_file()
+
+
 def _refused(name: str, e: BoresightError, names: list[str]) -> StudyRun:
     """The run of a study refused before its stages (re-raised when it is the only one)."""
     if len(names) == 1:
@@ -417,10 +422,14 @@ def _refused(name: str, e: BoresightError, names: list[str]) -> StudyRun:
 def _run_together(names, only, force, overrides, wait, cache: HashCache, jobs: int):
     """The studies' locks are taken in ``names`` order (two runs of ``--all --wait`` cannot
     wait for each other) and held until every stage has finished."""
-    from .parallel import run_plans
+    from .parallel import run_plans, warm_up
 
     runs: list[StudyRun] = []
     plans: list[Plan] = []
+    if len(names) > 1 and (force or any(first_run(n) for n in names)):
+        # stages of several studies will run in workers: their fork server imports while the
+        # studies are planned here (on a re-run, planning decides whether any worker is needed)
+        warm_up()
     with contextlib.ExitStack() as locks:
         for n in names:
             try:

@@ -300,6 +300,22 @@ def _break_cycle(pending: set, deps: dict, finished: set, rank: dict) -> None:
         deps[n] = {d for d in deps[n] if d in finished}
 
 
+def warm_up() -> bool:
+    """Start the fork server now, so that it imports :data:`PRELOAD` while the main process
+    is still planning (the first worker then forks at once instead of waiting for those
+    imports); False where there is no fork server. The server is the one :func:`_pool` uses
+    later; it ends with the main process."""
+    import multiprocessing as mp
+
+    if "forkserver" not in mp.get_all_start_methods():
+        return False
+    from multiprocessing import forkserver
+
+    mp.get_context("forkserver").set_forkserver_preload(PRELOAD)
+    forkserver.ensure_running()
+    return True
+
+
 def _pool(jobs: int):
     import concurrent.futures as cf
     import multiprocessing as mp
@@ -309,7 +325,7 @@ def _pool(jobs: int):
     level = logging.getLogger("boresight").getEffectiveLevel()
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(PRELOAD)
+        ctx.set_forkserver_preload(PRELOAD)  # (no effect once warm_up started the server)
     else:  # no fork server (Windows, macOS without it): fresh interpreters
         ctx = mp.get_context("spawn")
     return cf.ProcessPoolExecutor(
