@@ -243,3 +243,17 @@ def test_first_run_is_a_report_never_built(tmp_path, monkeypatch):
     p.parent.mkdir(parents=True)
     p.write_text("{}")
     assert first_run("demo") is False
+
+
+def test_ready_stages_go_first_to_the_study_with_fewest_started():
+    """Hand-made case: among stages with as many stages after them, a study that has had
+    fewer stages started goes before the study order; a stage with more waiting for it goes
+    first whatever its study."""
+    a1, a2, b1, c1 = ("a", "analysis:x"), ("a", "analysis:y"), ("b", "analysis:z"), ("c", "ingest")
+    prio = {a1: 1, a2: 1, b1: 1, c1: 3}
+    rank = {a1: 0, a2: 1, b1: 2, c1: 3}
+    started = {"a": 2, "b": 0, "c": 5}
+    ready = [a1, a2, b1, c1]
+    assert sorted(ready, key=parallel.dispatch_key(prio, started, rank)) == [c1, b1, a1, a2]
+    started["b"] = 2  # the same count: study order
+    assert sorted(ready, key=parallel.dispatch_key(prio, started, rank)) == [c1, a1, a2, b1]

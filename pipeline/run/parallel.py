@@ -7,7 +7,10 @@ for that analysis. Every decision is taken in the main process, under the studie
 the same way as a run of one stage after the other (:func:`pipeline.run.executor.decide`):
 whether a stage is up to date is checked when the stages it depends on have finished. Only
 the stages that run go to a worker; the one with the most stages after it first, so the
-simulation and preprocessing of a large study start early.
+simulation and preprocessing of a large study start early, and among equals the one of the
+study that has had the fewest stages started (so that no study's long analysis waits for
+every short one of the studies before it: how long a stage takes is not known before it
+runs), then in study and stage order.
 
 A worker builds the study's stages once and runs the stage as the main process would
 (:func:`pipeline.run.executor.execute`: the same recording of what it reads and writes, the
@@ -219,6 +222,7 @@ def run_plans(
     by_name = {p.st.name: p for p in plans}
     prio = downstream(deps)
     rank = {n: i for i, n in enumerate(deps)}  # study order, then stage order
+    started = {p.st.name: 0 for p in plans}  # stages given to a worker, per study
     pending = set(deps)
     finished: set[Node] = set()
     ready: list[Node] = []  # decided to run, waiting for a worker
@@ -266,11 +270,12 @@ def run_plans(
                     finish(n)
                     decide_ready()
                 continue
-            ready.sort(key=lambda n: (-prio[n], rank[n]))
+            ready.sort(key=dispatch_key(prio, started, rank))
             while ready and len(running) < jobs:
                 if pool is None:
                     pool = _pool(jobs)
                 n = ready.pop(0)
+                started[n[0]] += 1
                 plan = by_name[n[0]]
                 log.info(start_line(plan, n[1]))
                 fut = pool.submit(_run_in_worker, n[0], n[1], overrides, dict(plan.out.failures))
@@ -289,6 +294,13 @@ def run_plans(
             f"{len(worker_cpu)} worker process(es) ran stages: "
             f"{sum(worker_cpu.values()):.1f} CPU s (user + system)"
         )
+
+
+def dispatch_key(prio: dict[Node, int], started: dict[str, int], rank: dict[Node, int]):
+    """The order in which ready stages go to the workers: the most stages waiting for it
+    first (``prio``), then the study with the fewest stages started so far, then study and
+    stage order (``rank``)."""
+    return lambda n: (-prio[n], started[n[0]], rank[n])
 
 
 def _break_cycle(pending: set, deps: dict, finished: set, rank: dict) -> None:
