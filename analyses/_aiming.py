@@ -343,44 +343,53 @@ def trial_measures(
     computed (and kept) the first time it is asked for.
     """
     g = grouped(samples)
-    base = _base_measures(g, trials, opts)
-    table = base["table"].copy()
     dist = opts.get("target_distance_m")
+    dist = float(dist) if compensate and dist else None
+    base = _base_measures(g, trials, opts, dist)
+    table = base["table"].copy()
     pos = base["pos"]
-    if compensate and dist and pos.any():
-        comp = base["compensated"].get(float(dist))
-        if comp is None:
+    if dist is not None and pos.any():
+        comp = base["compensated"].get(dist)
+        if comp is None:  # the trials measured before without it
             rows_k, off = base["rows"], base["offsets"]
             seg = np.repeat(np.arange(len(off) - 1), np.diff(off))
             e = _eye_rows(g, rows_k, pos, seg)
             m = am.segment_measures(
                 e,
-                am.take_rows(g.dir, rows_k),
+                am.take_columns(g.dir, rows_k),
                 off,
-                distance_m=float(dist),
+                distance_m=dist,
                 measures="adcd",
-                samples=True,
+                burn=True,
             )
-            comp = np.where(pos, m["adcd_compensated_deg"], np.nan).astype(float)
-            base["compensated"][float(dist)] = comp
-            # the burn patterns seen from the mean eyes, for the figure (figure_points)
-            base["burn"][float(dist)] = {
-                k: m[k]
-                for k in (
-                    "directions_compensated",
-                    "mean_compensated",
-                    "segment_compensated",
-                    "rows_compensated",
-                )
-            }
+            _keep_compensated(base, dist, m)
+            comp = base["compensated"][dist]
         table["adcd_compensated_deg"] = comp
     return table
+
+
+def _keep_compensated(entry: dict, dist: float, m: dict) -> None:
+    """The compensated ADCD of the measured trials (NaN without positions) and the burn
+    patterns seen from the mean eyes (for the figure, :func:`figure_points`), kept with the
+    per-trial table for this distance."""
+    entry["compensated"][dist] = np.where(entry["pos"], m["adcd_compensated_deg"], np.nan).astype(
+        float
+    )
+    entry["burn"][dist] = {
+        k: m[k]
+        for k in (
+            "directions_compensated",
+            "mean_compensated",
+            "segment_compensated",
+            "rows_compensated",
+        )
+    }
 
 
 def _eye_rows(g: Grouped, rows: np.ndarray, pos: np.ndarray, seg: np.ndarray) -> np.ndarray:
     """The eye positions of the kept rows, 0 in the trials without positions (orientation
     only), whose position measures are NaN."""
-    e = am.take_rows(g.eye, rows)
+    e = am.take_columns(g.eye, rows)
     if pos.all():
         return e
     return np.where(pos[seg][:, None], e, 0.0)
@@ -390,9 +399,11 @@ def _eye_rows(g: Grouped, rows: np.ndarray, pos: np.ndarray, seg: np.ndarray) ->
 _MEASURES: dict = {}
 
 
-def _base_measures(g: Grouped, trials: pd.DataFrame, opts: dict) -> dict:
+def _base_measures(g: Grouped, trials: pd.DataFrame, opts: dict, dist: float | None) -> dict:
     """The per-trial table of :func:`trial_measures` without the compensated ADCD, with the
-    rows measured, kept for the same :class:`Grouped`, trials and options."""
+    rows measured, kept for the same :class:`Grouped`, trials and options; when measured here
+    with a marker distance ``dist``, the compensated ADCD in the same pass (the directions
+    normalised and their means summed once)."""
     key = tuple(repr(opts.get(k)) for k in ("subject", "factors", "azimuth", "elevation"))
     hit = _MEASURES.get("entry")
     if (
@@ -418,10 +429,19 @@ def _base_measures(g: Grouped, trials: pd.DataFrame, opts: dict) -> dict:
         )
     seg = np.repeat(np.arange(len(idx)), np.diff(off))
     pos = has_pos[idx]
-    d = am.take_rows(g.dir, rows_k)
+    d = am.take_columns(g.dir, rows_k)
     # orientation-only trials: no positions (their position measures are NaN below)
     e = _eye_rows(g, rows_k, pos, seg)
-    m = am.segment_measures(e, d, off, t_s=g.t[rows_k], distance_m=None, measures="all")
+    both = dist is not None and bool(pos.any())
+    m = am.segment_measures(
+        e,
+        d,
+        off,
+        t_s=g.t[rows_k],
+        distance_m=dist if both else None,
+        measures="all",
+        burn=both,
+    )
     saz, sel = am.direction_angles(d)
     with np.errstate(invalid="ignore", divide="ignore"):
         sel_mean = np.bincount(seg, weights=sel, minlength=len(idx)) / m["n"]
@@ -466,6 +486,8 @@ def _base_measures(g: Grouped, trials: pd.DataFrame, opts: dict) -> dict:
         "compensated": {},
         "burn": {},
     }
+    if both:
+        _keep_compensated(entry, float(dist), m)
     _MEASURES["entry"] = entry
     return entry
 
@@ -688,7 +710,8 @@ def _burn_points(g: Grouped, want: np.ndarray, dist: float, most: int) -> pd.Dat
     if not parts:
         return pd.DataFrame(columns=cols)
     sel = np.concatenate(parts)
-    u, sg = b["directions_compensated"][sel], seg[sel]
+    u = np.column_stack([c[sel] for c in b["directions_compensated"]])  # kept as columns
+    sg = seg[sel]
     yaw, pitch = am.tangent_angles(u[:, None, :], center=b["mean_compensated"][sg])
     t = g.t[hit["rows"]][b["rows_compensated"][sel]]
     return pd.DataFrame(

@@ -80,8 +80,8 @@ def binned(
     cut = np.flatnonzero(key[1:] != key[:-1]) + 1
     offsets = np.r_[0, cut, len(key)]
     r = am.segment_measures(
-        am.take_rows(g.eye, use),
-        am.take_rows(g.dir, use),
+        am.take_columns(g.eye, use),
+        am.take_columns(g.dir, use),
         offsets,
         distance_m=distance_m,
         measures="adcd",

@@ -157,6 +157,117 @@ def test_segment_measures_equal_the_per_trial_functions():
             assert got[k][i] == pytest.approx(v, rel=RTOL), (i, k)
 
 
+def _row_form_segment_measures(e, d, off, t_s, dist):
+    """The whole-column measures in the row form (each step on (N, 3) rows, NumPy's einsum
+    contractions, ``m[seg]`` gathers): the reference that the column form must equal to the
+    bit. Returns the per-trial measures, the angles per row and the burn pattern vectors."""
+    d = am.as_directions(d)
+    n_seg = len(off) - 1
+    seg = np.repeat(np.arange(n_seg), np.diff(off))
+    ok = np.isfinite(d).all(1) & np.isfinite(e).all(1)
+    st_ = ok[1:] & ok[:-1] & (seg[1:] == seg[:-1])
+    de = np.diff(e, axis=0)[st_]
+    out = {"sway_path_m": np.bincount(seg[1:][st_], weights=am._norm3(de), minlength=n_seg)}
+    rows = np.flatnonzero(ok)
+    seg, e, d = seg[ok], e[ok], d[ok]
+    n = np.bincount(seg, minlength=n_seg)
+
+    def adcd(u, sg, cnt):
+        s = am._seg_sum(sg, n_seg, u)
+        m = s / am._norm3(s)[:, None]
+        th = am._angles(u, m[sg], rows=True)
+        return m, np.degrees(am._seg_sum(sg, n_seg, th) / cnt), th
+
+    def tangent(u, m, sg):
+        c = np.einsum("ik,ijk->ij", u, am.tangent_frame(m)[sg])
+        return (
+            np.degrees(np.arctan2(c[:, 0], c[:, 1])),
+            np.degrees(np.arctan2(c[:, 2], np.hypot(c[:, 0], c[:, 1]))),
+        )
+
+    m, out["adcd_deg"], th = adcd(d, seg, n)
+    out["kappa"] = am._kappa_from_delta(am._seg_sum(seg, n_seg, 2.0 * np.sin(th / 2.0) ** 2) / n, n)
+    yaw, pitch = tangent(d, m, seg)
+    for key, a in (("sd_yaw_deg", yaw), ("sd_pitch_deg", pitch)):
+        mu = am._seg_sum(seg, n_seg, a) / n
+        out[key] = np.sqrt(am._seg_sum(seg, n_seg, (a - mu[seg]) ** 2) / (n - 1))
+    out["mean_azimuth_deg"], out["mean_elevation_deg"] = am.direction_angles(m)
+    e0 = am._seg_sum(seg, n_seg, e) / n[:, None]
+    target = e0 + dist * m
+    w = target - e0
+    nrm = w / np.linalg.norm(w, axis=1, keepdims=True)
+    dn = np.einsum("ij,ij->i", d, nrm[seg])
+    s = np.einsum("ij,ij->i", target[seg] - e, nrm[seg]) / dn
+    u = e + s[:, None] * d
+    u[~(dn > 0) | ~(s > 0)] = np.nan
+    u -= e0[seg]
+    u = u / am._norm3(u)[:, None]
+    okp = np.isfinite(u).all(1)
+    segp, u = seg[okp], u[okp]
+    mu, out["adcd_compensated_deg"], _ = adcd(u, segp, np.bincount(segp, minlength=n_seg))
+    yc, pc = tangent(u, mu, segp)
+    per_row = {"yaw_deg": yaw, "pitch_deg": pitch, "rows": rows, "yaw_compensated_deg": yc}
+    per_row.update(pitch_compensated_deg=pc, rows_compensated=rows[okp])
+    return out, per_row, u, mu
+
+
+@pytest.mark.parametrize("layout", ["C", "F"])
+def test_segment_measures_columns_equal_the_row_form_to_the_bit(layout):
+    """The measures computed a column at a time are those of the row form (einsum
+    contractions and gathers on (N, 3) rows) exactly, for row- and column-major input, with
+    gaps; the burn pattern vectors too."""
+    tr = _aiming_trials(seed=11, n_trials=7)
+    e = np.asarray(np.vstack([r[2] for r in tr]), order=layout)
+    d = np.asarray(np.vstack([r[3] for r in tr]) * 1.5, order=layout)  # normalised inside
+    t = np.concatenate([r[1] for r in tr])
+    off = np.r_[0, np.cumsum([len(r[1]) for r in tr])]
+    ref, rows_ref, u_ref, mu_ref = _row_form_segment_measures(e, d, off, t, 4.0)
+    got = am.segment_measures(e, d, off, t_s=t, distance_m=4.0, samples=True)
+    for k, v in ref.items():
+        np.testing.assert_array_equal(got[k], v, err_msg=k)
+    for k, v in rows_ref.items():
+        np.testing.assert_array_equal(got[k], v, err_msg=k)
+    burn = am.segment_measures(e, d, off, distance_m=4.0, measures="adcd", burn=True)
+    np.testing.assert_array_equal(np.column_stack(burn["directions_compensated"]), u_ref)
+    np.testing.assert_array_equal(burn["mean_compensated"], mu_ref)
+    np.testing.assert_array_equal(burn["adcd_compensated_deg"], ref["adcd_compensated_deg"])
+
+
+_FINITE = st.floats(-1e3, 1e3, allow_nan=False, allow_subnormal=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(rows=st.integers(1, 40), data=st.data())
+def test_dot3_sums_three_products_as_einsum(rows, data):
+    """The column form's dot products sum the three products as NumPy's einsum does
+    (the reference: ``einsum("ij,ij->i")`` and ``einsum("ik,ijk->ij")``), bit for bit."""
+    a = np.array(data.draw(st.lists(_FINITE, min_size=3 * rows, max_size=3 * rows)))
+    b = np.array(data.draw(st.lists(_FINITE, min_size=9 * rows, max_size=9 * rows)))
+    a, b = a.reshape(rows, 3), b.reshape(rows, 3, 3)
+    cols = am.columns(a)
+    ref = np.einsum("ij,ij->i", a, b[:, 0])
+    assert np.array_equal(am._dot3(cols, am.columns(b[:, 0])), ref)
+    c = np.einsum("ik,ijk->ij", a, b)
+    for j in range(3):
+        assert np.array_equal(am._dot3(cols, am.columns(b[:, j])), c[:, j])
+
+
+@settings(max_examples=40, deadline=None)
+@given(rows=st.integers(0, 30), data=st.data())
+def test_take_columns_equals_boolean_indexing(rows, data):
+    """``take_columns`` holds ``a[mask]`` (the reference) in column-major order, -0.0 and NaN
+    kept, and ``columns`` gives its columns as contiguous arrays of the same values."""
+    vals = data.draw(st.lists(_VALUES, min_size=rows * 3, max_size=rows * 3))
+    a = np.array(vals, dtype=float).reshape(rows, 3)
+    mask = np.array(data.draw(st.lists(st.booleans(), min_size=rows, max_size=rows)), bool)
+    got, ref = am.take_columns(a, mask), a[mask]
+    assert got.shape == ref.shape and got.flags["F_CONTIGUOUS"]
+    assert np.array_equal(got, ref, equal_nan=True)
+    assert np.array_equal(np.signbit(got), np.signbit(ref))
+    for j, c in enumerate(am.columns(got)):
+        assert c.flags["C_CONTIGUOUS"] and np.array_equal(c, ref[:, j], equal_nan=True)
+
+
 def _samples_table(tr, shuffle_seed=None):
     df = pd.concat(
         [
@@ -477,6 +588,41 @@ def test_trial_measures_kept_for_the_same_table_only(monkeypatch):
     changed["dir_x"] = changed["dir_x"] + 1e-3
     other = A.trial_measures(changed, trials, opts, compensate=False)
     assert len(calls) == 3 and not np.allclose(other["adcd_deg"], plain["adcd_deg"], rtol=1e-9)
+
+
+def test_trial_measures_compensated_in_the_same_pass(monkeypatch):
+    """Asked for the compensated ADCD first, trial_measures measures everything in one pass;
+    the table and the kept burn patterns are exactly those of the two passes (the plain
+    table first, the compensated ADCD added later)."""
+    from analyses import _aiming as A
+
+    tr = _aiming_trials(seed=17, n_trials=5)
+    samples = _samples_table(tr)
+    samples["trial"] = samples["trial"].astype("category")  # as load gives it
+    trials = pd.DataFrame({"trial": [r[0] for r in tr], "subject": list("abcab")})
+    opts = dict(AIM_OPTS)
+    calls = []
+    real = am.segment_measures
+    monkeypatch.setattr(am, "segment_measures", lambda *a, **k: calls.append(k) or real(*a, **k))
+    one = A.trial_measures(samples, trials, opts, compensate=True)
+    assert len(calls) == 1 and calls[0]["distance_m"] == 3.0 and calls[0]["measures"] == "all"
+    burn_one = A._MEASURES["entry"]["burn"][3.0]
+    A._GROUPED.clear()
+    A._MEASURES.clear()
+    A.trial_measures(samples, trials, opts, compensate=False)
+    two = A.trial_measures(samples, trials, opts, compensate=True)
+    assert len(calls) == 3 and calls[2]["measures"] == "adcd"
+    pd.testing.assert_frame_equal(one, two, check_exact=True)
+    burn_two = A._MEASURES["entry"]["burn"][3.0]
+    for k in ("mean_compensated", "segment_compensated", "rows_compensated"):
+        np.testing.assert_array_equal(burn_one[k], burn_two[k])
+    for a, b in zip(burn_one["directions_compensated"], burn_two["directions_compensated"]):
+        np.testing.assert_array_equal(a, b)
+    for i, (_, _, e, d) in enumerate(tr):  # the per-trial reference
+        ok = np.isfinite(d).all(1) & np.isfinite(e).all(1)
+        assert one["adcd_compensated_deg"][i] == pytest.approx(
+            am.sway_compensation(e[ok], d[ok], distance_m=3.0), rel=RTOL
+        )
 
 
 _VALUES = st.sampled_from([0.0, -0.0, 1.5, -2.0, 1e308, np.nan, np.inf, -np.inf])

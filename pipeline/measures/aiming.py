@@ -562,16 +562,67 @@ def _blocks(n: int):
         yield slice(a, min(a + BLOCK_ROWS, n))
 
 
-def _seg_adcd(seg, n_seg, u, counts):
-    """Mean direction per segment of unit rows ``u``, the mean angle from it (degrees), and
-    each row's angle (radians)."""
-    s = _seg_sum(seg, n_seg, u)
-    th = np.empty(len(u))
+def columns(a) -> tuple:
+    """The three columns of an ``(N, 3)`` array, each contiguous (views of a column-major
+    array, copies otherwise): element-wise arithmetic on them gives the bits it gives on the
+    strided columns of a row-major array, several times faster."""
+    a = np.asarray(a, dtype=float)
+    return tuple(np.ascontiguousarray(a[:, j]) for j in range(3))
+
+
+def take_columns(a, mask) -> np.ndarray:
+    """``a[mask]`` of an ``(N, 3)`` array as a column-major array (each column compressed on
+    its own): the same values as :func:`take_rows`, the layout :func:`columns` reads
+    without copying."""
+    a = np.asarray(a, dtype=float)
+    idx = np.flatnonzero(mask)  # once for every column (compress finds them per call)
+    out = np.empty((a.shape[1], len(idx)))
+    for j in range(a.shape[1]):
+        a[:, j].take(idx, out=out[j])
+    return out.T
+
+
+def _unit_cols(x, y, z):
+    """``a / |a|`` of the rows given as columns (:func:`as_directions` of 3-vectors)."""
+    n = np.sqrt(x * x + y * y + z * z)
+    return x / n, y / n, z / n
+
+
+def _dot3(a, b):
+    """Row dot products of two column triples, summed as ``np.einsum`` sums three products
+    (``(a0 b0 + a2 b2) + a1 b1``): the bits of ``einsum("ij,ij->i")`` and of each output of
+    ``einsum("ik,ijk->ij")`` on the same rows (tests/test_grouped_measures.py)."""
+    return (a[0] * b[0] + a[2] * b[2]) + a[1] * b[1]
+
+
+def _seg_mean_cols(seg, n_seg, u):
+    """Mean direction per segment of unit rows ``u`` (columns): the sums in row order over
+    their norm, ``(S, 3)``."""
+    s = np.stack([np.bincount(seg, weights=c, minlength=n_seg) for c in u], axis=-1)
+    return s / _norm3(s)[:, None]
+
+
+def _seg_adcd_cols(seg, n_seg, u, counts):
+    """Mean direction per segment of unit rows ``u`` (columns), the mean angle from it
+    (degrees), and each row's angle (radians), as :func:`_angles` gives them."""
     with np.errstate(invalid="ignore", divide="ignore"):
-        m = s / _norm3(s)[:, None]
-        for sl in _blocks(len(u)):
-            th[sl] = _angles(u[sl], m[seg[sl]], rows=True)
-        return m, np.degrees(_seg_sum(seg, n_seg, th) / counts), th
+        m = _seg_mean_cols(seg, n_seg, u)
+        th = np.empty(len(seg))
+        mc = tuple(np.ascontiguousarray(m[:, j]) for j in range(3))
+        for sl in _blocks(len(seg)):
+            g = seg[sl]
+            th[sl] = _angles_cols(tuple(c[sl] for c in u), tuple(c.take(g) for c in mc))
+        return m, np.degrees(np.bincount(seg, weights=th, minlength=n_seg) / counts), th
+
+
+def _angles_cols(d, m):
+    """:func:`_angles` of rows given as columns (one centre per row)."""
+    dx, dy, dz = d
+    mx, my, mz = m
+    cx = dy * mz - dz * my
+    cy = dz * mx - dx * mz
+    cz = dx * my - dy * mx
+    return np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), dx * mx + dy * my + dz * mz)
 
 
 def _kappa_from_delta(delta: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -594,15 +645,23 @@ def _kappa_from_delta(delta: np.ndarray, n: np.ndarray) -> np.ndarray:
     return out
 
 
+def _tangent_cols(d, f, g):
+    """Yaw and pitch (degrees) of unit rows ``d`` (columns) in the tangent frames ``f[g]``
+    (:func:`tangent_angles`: the contraction with each frame row as ``einsum`` sums it)."""
+    fr = [tuple(np.ascontiguousarray(f[:, j, k]).take(g) for k in range(3)) for j in range(3)]
+    c0, c1, c2 = (_dot3(d, fr[j]) for j in range(3))
+    yaw = np.degrees(np.arctan2(c0, c1))
+    pitch = np.degrees(np.arctan2(c2, np.hypot(c0, c1)))
+    return yaw, pitch
+
+
 def _seg_tangent(d, m, seg):
-    """Yaw and pitch (degrees) of unit rows ``d`` in the tangent frame of their segment's mean
-    direction ``m[seg]`` (:func:`tangent_angles`)."""
+    """Yaw and pitch (degrees) of unit rows ``d`` (columns) in the tangent frame of their
+    segment's mean direction ``m[seg]`` (:func:`tangent_angles`)."""
     f = tangent_frame(m)  # (S, 3, 3): rows e_right, m, e_up
-    yaw, pitch = np.empty(len(d)), np.empty(len(d))
-    for sl in _blocks(len(d)):
-        c = np.einsum("ik,ijk->ij", d[sl], f[seg[sl]])
-        yaw[sl] = np.degrees(np.arctan2(c[:, 0], c[:, 1]))
-        pitch[sl] = np.degrees(np.arctan2(c[:, 2], np.hypot(c[:, 0], c[:, 1])))
+    yaw, pitch = np.empty(len(seg)), np.empty(len(seg))
+    for sl in _blocks(len(seg)):
+        yaw[sl], pitch[sl] = _tangent_cols(tuple(c[sl] for c in d), f, seg[sl])
     return yaw, pitch
 
 
@@ -615,6 +674,7 @@ def segment_measures(
     distance_m=None,
     measures: str = "all",
     samples: bool = False,
+    burn: bool = False,
 ) -> dict:
     """The aiming measures of many trials at once, over whole columns split by offsets.
 
@@ -624,7 +684,8 @@ def segment_measures(
         Eye positions, metres, rows grouped by trial (each trial's rows consecutive and in
         time order).
     x : array_like, (N, 4) or (N, 3)
-        Orientations or forward vectors of the same rows.
+        Orientations or forward vectors of the same rows. Column-major ``(N, 3)`` arrays
+        (:func:`take_columns`) are read without a copy.
     offsets : array_like of int, (S + 1,)
         Row boundaries: trial ``s`` is rows ``offsets[s]:offsets[s + 1]``.
     t_s : array_like, (N,), optional
@@ -639,10 +700,11 @@ def segment_measures(
         direction) of the kept rows, their ``segment`` ids and input ``rows``, and with
         ``distance_m`` the compensated ``yaw_compensated_deg``, ``pitch_compensated_deg``,
         ``segment_compensated`` and ``rows_compensated`` (rows whose line of sight meets the
-        marker plane); with ``measures="adcd"`` and ``distance_m`` instead of the compensated
-        angles the unit vectors from each trial's mean eye to its burn pattern
-        (``directions_compensated``), their mean directions (``mean_compensated``, (S, 3)),
-        ``segment_compensated`` and ``rows_compensated``.
+        marker plane).
+    burn : bool
+        With ``distance_m``, also return the unit vectors from each trial's mean eye to its
+        burn pattern (``directions_compensated``, three columns), their mean directions
+        (``mean_compensated``, (S, 3)), ``segment_compensated`` and ``rows_compensated``.
 
     Returns
     -------
@@ -655,40 +717,59 @@ def segment_measures(
         (:func:`angular_distance_from_center_direction`, :func:`vmf_concentration`,
         :func:`tangent_angles`, :func:`direction_angles`, :func:`sway_compensation`); sums run
         per segment in row order.
+
+    Notes
+    -----
+    The rows are handled as three separate columns, each step element by element with the
+    operations (and the order of each sum of three terms) of the per-trial functions, so the
+    values are theirs to the bit.
     """
-    e = np.asarray(eye_m, dtype=float)
-    d = as_directions(x, forward)
+    xa = np.asarray(x, dtype=float)
+    if xa.shape[-1] == 4:
+        d = columns(forward_vectors(xa, forward))
+    elif xa.ndim == 2 and xa.shape[-1] == 3:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            d = _unit_cols(*columns(xa))
+    else:
+        as_directions(xa)  # raises the shape error
+        raise AssertionError("unreachable")
+    e = columns(eye_m)
     off = np.asarray(offsets, dtype=np.int64)
     n_seg = len(off) - 1
     seg_all = np.repeat(np.arange(n_seg), np.diff(off))
-    ok = finite_rows(d) & finite_rows(e)
-    out = {"n_dropped": np.bincount(seg_all[~ok], minlength=n_seg)}
+    ok = np.isfinite(d[0])
+    for c in (*d[1:], *e):
+        ok &= np.isfinite(c)
+    out: dict = {"n_dropped": np.bincount(seg_all[~ok], minlength=n_seg)}
     if measures == "all":
         # a dropped row breaks the path: steps between two kept rows of one trial
         st = ok[1:] & ok[:-1] & (seg_all[1:] == seg_all[:-1])
-        de = take_rows(np.diff(e, axis=0), st)
-        out["sway_path_m"] = np.bincount(seg_all[1:][st], weights=_norm3(de), minlength=n_seg)
-        del de, st
+        dx, dy, dz = (np.diff(c).compress(st) for c in e)
+        path = np.sqrt(dx * dx + dy * dy + dz * dz)
+        out["sway_path_m"] = np.bincount(seg_all[1:][st], weights=path, minlength=n_seg)
+        del dx, dy, dz, path, st
     all_ok = bool(ok.all())
     rows = np.arange(len(ok)) if all_ok else np.flatnonzero(ok)
     if not all_ok:
-        seg, e, d = seg_all[ok], take_rows(e, ok), take_rows(d, ok)
+        seg = seg_all[ok]
+        e = tuple(c.compress(ok) for c in e)
+        d = tuple(c.compress(ok) for c in d)
     else:
         seg = seg_all
     n = np.bincount(seg, minlength=n_seg)
     out["n"] = n
-    m, out["adcd_deg"], th = _seg_adcd(seg, n_seg, d, n)
+    m, out["adcd_deg"], th = _seg_adcd_cols(seg, n_seg, d, n)
     with np.errstate(invalid="ignore", divide="ignore"):
         if measures == "all":
-            delta = _seg_sum(seg, n_seg, 2.0 * np.sin(th / 2.0) ** 2) / n
+            delta = np.bincount(seg, weights=2.0 * np.sin(th / 2.0) ** 2, minlength=n_seg) / n
             out["kappa"] = _kappa_from_delta(delta, n)
             yaw, pitch = _seg_tangent(d, m, seg)
             for key, a in (("sd_yaw_deg", yaw), ("sd_pitch_deg", pitch)):
-                mu_a = _seg_sum(seg, n_seg, a) / n
+                mu_a = np.bincount(seg, weights=a, minlength=n_seg) / n
                 r2 = np.empty(len(a))
                 for sl in _blocks(len(a)):
-                    r2[sl] = (a[sl] - mu_a[seg[sl]]) ** 2
-                out[key] = np.sqrt(_seg_sum(seg, n_seg, r2) / (n - 1))
+                    r2[sl] = (a[sl] - mu_a.take(seg[sl])) ** 2
+                out[key] = np.sqrt(np.bincount(seg, weights=r2, minlength=n_seg) / (n - 1))
             out["mean_azimuth_deg"], out["mean_elevation_deg"] = direction_angles(m)
             if t_s is not None:
                 t = np.asarray(t_s, dtype=float)[rows]
@@ -707,28 +788,38 @@ def segment_measures(
                 out.update(yaw_deg=yaw, pitch_deg=pitch, segment=seg, rows=rows)
         if distance_m is not None:
             # burn pattern (:func:`burn_pattern`) seen from the mean eye, per trial
-            e0 = _seg_sum(seg, n_seg, e) / n[:, None]
+            e0 = (
+                np.stack([np.bincount(seg, weights=c, minlength=n_seg) for c in e], -1) / n[:, None]
+            )
             target = e0 + float(distance_m) * m
             w = target - e0
             nrm = w / np.linalg.norm(w, axis=1, keepdims=True)
-            u = np.empty_like(e)
-            for sl in _blocks(len(e)):
+            per_seg = [
+                tuple(np.ascontiguousarray(a[:, j]) for j in range(3)) for a in (nrm, target, e0)
+            ]
+            u = tuple(np.empty(len(seg)) for _ in range(3))
+            for sl in _blocks(len(seg)):
                 g = seg[sl]
-                nr, eb, db = nrm[g], e[sl], d[sl]
-                dn = np.einsum("ij,ij->i", db, nr)
-                s = np.einsum("ij,ij->i", target[g] - eb, nr) / dn
-                ub = eb + s[:, None] * db
-                ub[~(dn > 0) | ~(s > 0)] = np.nan
-                ub -= e0[g]
-                u[sl] = ub / _norm3(ub)[:, None]
-            okp = finite_rows(u)
+                nr, tg, e0b = ([c.take(g) for c in a] for a in per_seg)
+                eb, db = [c[sl] for c in e], [c[sl] for c in d]
+                dn = _dot3(db, nr)
+                s = _dot3([tg[j] - eb[j] for j in range(3)], nr) / dn
+                bad = ~(dn > 0) | ~(s > 0)
+                ub = [eb[j] + s * db[j] for j in range(3)]
+                for j in range(3):
+                    ub[j][bad] = np.nan
+                    ub[j] -= e0b[j]
+                for j, c in enumerate(_unit_cols(*ub)):
+                    u[j][sl] = c
+            okp = np.isfinite(u[0]) & np.isfinite(u[1]) & np.isfinite(u[2])
             if not okp.all():
-                segp, u = seg[okp], take_rows(u, okp)
+                segp = seg[okp]
+                u = tuple(c.compress(okp) for c in u)
             else:
                 segp = seg
             npk = np.bincount(segp, minlength=n_seg)
-            mu, out["adcd_compensated_deg"], _ = _seg_adcd(segp, n_seg, u, npk)
-            if samples and measures == "adcd":
+            mu, out["adcd_compensated_deg"], _ = _seg_adcd_cols(segp, n_seg, u, npk)
+            if burn:
                 out.update(
                     directions_compensated=u,
                     mean_compensated=mu,
