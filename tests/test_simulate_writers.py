@@ -311,3 +311,39 @@ def test_to_source_frame_quaternions_are_the_two_hamilton_products_to_the_bit():
         assert q_src.tobytes() == ref.tobytes(), axes
         assert p_src.tobytes() == (p @ m).tobytes(), axes
         assert not np.array_equal(q_src[7:], q[7:]) or axes in ("RAS", "LPI")
+
+
+def test_lost_rows_a_column_at_a_time_equal_numpy_any():
+    """The lost-row mask of the writers (a column at a time) against numpy's reduction over
+    each row: random NaN cells, a row lost in both arrays, none lost."""
+    rng = np.random.default_rng(4)
+    p = rng.normal(size=(500, 3))
+    q = rng.normal(size=(500, 4))
+    p[rng.random(p.shape) < 0.02] = np.nan
+    q[rng.random(q.shape) < 0.02] = np.nan
+    p[7], q[7] = np.nan, np.nan
+    ref = np.isnan(p).any(axis=1) | np.isnan(q).any(axis=1)
+    got = writers._lost(p, q)
+    np.testing.assert_array_equal(got, ref)
+    assert got[7] and 0 < got.sum() < 500
+    assert not writers._lost(np.ones((3, 3))).any()
+
+
+@pytest.mark.parametrize(
+    "fmts,nan",
+    [(["%d", "%.6f", "%.6f"], ""), (["%.6f", "%7.2f", "%.6f"], "n/a"), (["%.6g"] * 3, "")],
+)
+def test_rows_as_bytes_equal_the_text_encoded(fmts, nan):
+    """The Motive body written as bytes (the numpy formatter's, or the Python path's for a
+    format it declines) equals the text of ``_format_rows`` encoded; lost rows and no rows."""
+    rng = np.random.default_rng(2)
+    v = rng.normal(size=(50, 3)) * [100.0, 1.0, 0.001]
+    v[5] = np.nan
+    v[9, 1] = np.nan
+    for arr in (v, v[:0]):
+        got = writers._format_rows_bytes(arr, fmts, ",", "\r\n", nan=nan)
+        assert got == writers._format_rows(arr, fmts, ",", "\r\n", nan=nan).encode("utf-8")
+    # hand check of one row: %d truncates, %.6f rounds to 6 decimals
+    one = writers._format_rows_bytes(np.array([[2.9, -0.0000004, 1.5]]), fmts, ",", "\r\n")
+    if fmts[0] == "%d":
+        assert one == b"2,-0.000000,1.500000\r\n"

@@ -175,7 +175,9 @@ def format_rows(
         groups.setdefault(s, []).append(j)
     cells: list[np.ndarray | None] = [None] * m
     for (kind, d, width), cols in groups.items():
-        c = _cells(v[:, cols], kind, d, width, nan_b)
+        # the group's columns gathered straight into one contiguous (g, n) block: _cells
+        # then takes its transpose without another copy
+        c = _cells(v.T[cols].T, kind, d, width, nan_b)
         if c is None:
             return None
         for i, j in enumerate(cols):
@@ -201,5 +203,6 @@ def format_rows(
 def matrix_bytes(mat: np.ndarray) -> bytes:
     """The text of a row matrix from :func:`format_rows`: its bytes in row order, fillers
     (0) dropped."""
-    flat = mat.reshape(-1)
-    return flat[flat != 0].tobytes()
+    # the bytes in row order, the filler deleted by bytes.translate (one pass in C; a mask
+    # and a compress over the matrix take two passes and a temporary as large)
+    return mat.tobytes().translate(None, b"\0")

@@ -105,6 +105,16 @@ def _conjugated(q: np.ndarray, qm: tuple) -> np.ndarray:
     return np.stack(hamilton_components(hamilton_components(a, b), qm), axis=-1)
 
 
+def _lost(*arrays: np.ndarray) -> np.ndarray:
+    """Rows of ``(N, k)`` arrays with a NaN in any of them, a column at a time (the rows of
+    ``np.isnan(a).any(axis=1)`` ORed, without the reduction over each short row)."""
+    lost = np.zeros(len(arrays[0]), bool)
+    for a in arrays:
+        for j in range(a.shape[1]):
+            lost |= np.isnan(a[:, j])
+    return lost
+
+
 def head_markers(pos_m: np.ndarray, quat: np.ndarray, markers: dict | None = None) -> dict:
     """World positions (N, 3) of markers fixed in the head frame: ``p + R(q) m``."""
     markers = HEAD_MARKERS if markers is None else markers
@@ -112,6 +122,19 @@ def head_markers(pos_m: np.ndarray, quat: np.ndarray, markers: dict | None = Non
         name: pos_m + quat_rotate(quat, np.broadcast_to(np.asarray(off, float), pos_m.shape))
         for name, off in markers.items()
     }
+
+
+def _format_rows_bytes(
+    values: np.ndarray, fmts: list[str], sep: str, eol: str, nan: str = ""
+) -> bytes:
+    """:func:`_format_rows` encoded as UTF-8 (what :func:`atomic_write_text` writes), without
+    decoding and encoding again the text the numpy formatter gives as bytes."""
+    v = np.asarray(values, float)
+    if len(v):
+        mat = _numtext.format_rows(v, fmts, sep, eol, nan=nan)
+        if mat is not None:
+            return _numtext.matrix_bytes(mat)
+    return _format_rows(v, fmts, sep, eol, nan=nan).encode("utf-8")
 
 
 def _format_rows(
@@ -205,7 +228,7 @@ def write_polhemus(
     for st in sorted(stations):
         d = stations[st]
         p_src, q_src = to_source_frame(np.asarray(d["position"], float) - origin, d["quat"], axes)
-        lost = np.isnan(p_src).any(axis=1) | np.isnan(q_src).any(axis=1)
+        lost = _lost(p_src, q_src)
         vals, fmts = [], []
         for it in items:
             if it == "position":
@@ -315,11 +338,11 @@ def write_motive(
     fmts = ["%d", "%.6f"]
     for nm in names:
         p_src, q_src = to_source_frame(bodies[nm]["position"], bodies[nm]["quat"], axes)
-        lost = np.isnan(p_src).any(axis=1) | np.isnan(q_src).any(axis=1)
+        lost = _lost(p_src, q_src)
         vals += [q_src[:, [1, 2, 3, 0]], p_src, np.where(lost, np.nan, marker_error_m)[:, None]]
         fmts += ["%.6f"] * 8
-    body = _format_rows(np.concatenate(vals, axis=1), fmts, ",", "\r\n")
-    atomic_write_text(path, head + body)
+    body = _format_rows_bytes(np.concatenate(vals, axis=1), fmts, ",", "\r\n")
+    atomic_write_bytes(path, head.encode("utf-8") + body)
 
 
 # --------------------------------------------------------------------------- Vicon
