@@ -2,6 +2,7 @@
 
 import numpy as np
 import pandas as pd
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -194,3 +195,49 @@ def test_quaternion_axes_turned_a_column_at_a_time_match_remap_quaternions_to_th
             assert np.where(nan, 0.0, ref).tobytes() == np.where(nan, 0.0, got).tobytes(), axes
             turned += 1
     assert turned == 46  # 48 axes strings; RAS and LPI (M = -I) leave quaternions unchanged
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(2, 50),
+    chunk=st.integers(1, 20),
+    axes=st.sampled_from(["RAS", "RSP", "ARI"]),
+)
+def test_quaternions_converted_once_equal_converted_again_after_the_row_filter(
+    seed, n, chunk, axes
+):
+    """Small inputs keep each Arrow quaternion column as converted for the dropout checks
+    and filter it; large ones (forced with a threshold of 0 rows) convert the filtered Arrow
+    column again, one at a time. Nulls, literal NaN, all-zero and all-missing rows: the
+    tables and counts must be equal."""
+    import pyarrow as pa
+
+    import pipeline.ingest.recording as recording
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 100.0
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[rng.random((n, 4)) < 0.15] = np.nan
+    q[rng.random(n) < 0.2] = 0.0  # dropped rows (every value exactly 0)
+    pos = rng.normal(size=(n, 3))
+    pos[rng.random(n) < 0.2] = np.nan
+    cols = []
+    for j in range(4):
+        a = q[:, j]
+        null = rng.random(n) < 0.5  # half of the missing values as nulls, half as NaN
+        parts = [
+            pa.array(a[i : i + chunk], mask=(np.isnan(a) & null)[i : i + chunk])
+            for i in range(0, n, chunk)
+        ]
+        cols.append(pa.chunked_array(parts, pa.float64()))
+    sensors = {"head": {"position": pos, "quaternion": cols}}
+    one = build_samples("x.csv", t, sensors, reader="test", axes=axes)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(recording, "PARALLEL_ROWS", 0)
+        two = build_samples("x.csv", t, sensors, reader="test", axes=axes)
+    assert one.table.equals(two.table) and one.counts == two.counts
+    # hand check: the kept rows are those with a value neither missing nor 0
+    kept = ~(np.all(np.isnan(q) | (q == 0), axis=1) & np.all(np.isnan(pos) | (pos == 0), axis=1))
+    assert one.counts.rows_kept == int(kept.sum())

@@ -399,16 +399,23 @@ def _sensor_chunks(job, ctx, release: bool = False) -> tuple[dict, Counts]:
     zero_or_nan = np.ones(n, bool)  # every value missing or exactly 0 (covers all-missing)
     beyond = np.zeros(n, bool)  # a position farther than max_abs_position_m
     literal_nan = []  # Arrow columns holding NaN values (not nulls)
+    npos = len(pcols or ())
+    # the quaternion columns as converted here, kept for the quaternion block below unless
+    # the input is large (then each is converted again there, one at a time: the memory of
+    # one column instead of four)
+    qnum: list = [None] * 4
     for j, c in enumerate(cols):
         a = _to_numpy(c)
         vn = np.isnan(a)
         anynan |= vn
+        if not isinstance(c, np.ndarray) and np.count_nonzero(vn) > c.null_count:
+            literal_nan.append(j)
         vn |= a == 0
         zero_or_nan &= vn
-        if j < len(pcols or ()):
+        if j < npos:
             beyond |= np.abs(a) * abs(pf) > ctx["max_abs"]
-        if not isinstance(c, np.ndarray) and np.count_nonzero(np.isnan(a)) > c.null_count:
-            literal_nan.append(j)
+        elif not release:
+            qnum[j - npos] = a
         del a, vn
     del cols
     missing = zero_or_nan | ctx["tbad"]
@@ -455,8 +462,14 @@ def _sensor_chunks(job, ctx, release: bool = False) -> tuple[dict, Counts]:
         # each input column, once copied, is let go by the job's list (built here, never the
         # caller's), so that a consumed input is freed now rather than with the whole sensor
         for i in range(4):
-            qk[:, i] = _to_numpy(pick(qcols[i]))
-            qcols[i] = None
+            a = qnum[i]
+            if a is None:
+                qk[:, i] = _to_numpy(pick(qcols[i]))
+            elif every:
+                qk[:, i] = a
+            else:
+                np.compress(keep, a, out=qk[:, i])
+            qcols[i] = qnum[i] = a = None
         qn = qk[:, 0] ** 2  # the norm a column at a time: no (k, 4) temporary
         for i in range(1, 4):
             qn += qk[:, i] ** 2
