@@ -645,3 +645,39 @@ def test_quaternion_lowpass_by_components_equals_the_row_version():
         np.testing.assert_array_equal(
             quaternion_lowpass(x, 120.0, 10.0), _quaternion_lowpass_rows(x, 120.0, 10.0)
         )
+
+
+def test_samples_read_column_by_column_equal_read_parquet(tmp_path, monkeypatch):
+    """The stage's read of ingested samples (Arrow columns one at a time) against
+    store.read_parquet (Table.to_pandas): the same frame, dtypes included, with nulls in a
+    float column (NaN), a null in an integer column (pandas' conversion), two row groups and
+    the trial / sensor dictionaries; and a column subset."""
+    import pyarrow as pa
+    import pyarrow.parquet
+
+    import pipeline.store as store
+    from pipeline.preprocess.stage import _read_samples
+
+    n = 30
+    tab = pa.table(
+        {
+            "trial": pa.array(["b"] * 10 + ["a"] * 20).dictionary_encode(),
+            "sensor": pa.array(["head"] * n).dictionary_encode(),
+            "t_s": pa.array(np.arange(n) / 10.0),
+            "x_m": pa.array([None if i % 7 == 0 else i * 0.5 for i in range(n)], pa.float64()),
+            "flags": pa.array(np.arange(n, dtype=np.uint16)),
+            "n": pa.array([None] + list(range(n - 1)), pa.int64()),
+        }
+    )
+    path = tmp_path / "samples.parquet"
+    monkeypatch.setattr(store, "ROW_GROUP_ROWS", 16)  # two row groups: two chunks a column
+    write_parquet(tab, path, {"stage": "test"})
+    assert pa.parquet.ParquetFile(path).metadata.num_row_groups == 2
+    for cols in (None, ["trial", "sensor", "t_s", "x_m", "flags"]):
+        ref = read_parquet(path, columns=cols)
+        ref.attrs.clear()
+        got = _read_samples(path, cols)
+        pd.testing.assert_frame_equal(got, ref, check_exact=True)
+        assert got.attrs == {}
+    assert np.isnan(got["x_m"].to_numpy()[[0, 7, 14]]).all() and got["x_m"][1] == 0.5
+    assert str(got["flags"].dtype) == "uint16" and list(got["trial"].cat.categories) == ["b", "a"]

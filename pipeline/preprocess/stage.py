@@ -356,6 +356,14 @@ def _preprocess(inputs: list, labels: list, params: dict, offset: dict) -> tuple
                     else eye_positions(np.zeros_like(P), Q, var["nominal"], "sensor")
                 )
             for name in ("eye", "eye_long", "eye_short"):
+                if has_q and isinstance(rows, slice):
+                    # P + r * scale, a component at a time straight into the output rows
+                    # (the same products and sums, without the (T, N, 3) temporaries)
+                    for a, ax in enumerate("xyz"):
+                        dst = columns[f"{name}_{ax}_m"][rows].reshape(T, n)
+                        np.multiply(r[..., a], scale[name], out=dst)
+                        np.add(P[..., a], dst, out=dst)
+                    continue
                 e = P + r * scale[name] if has_q else P
                 for a, ax in enumerate("xyz"):
                     put(columns[f"{name}_{ax}_m"], rows, e[..., a])
@@ -428,6 +436,30 @@ def _columns_present(path, wanted: list[str]) -> list[str] | None:
     return [c for c in names if c in wanted] if set(wanted) <= set(names) else None
 
 
+def _read_samples(path, columns: list[str] | None) -> pd.DataFrame:
+    """The ingested samples table as a DataFrame without provenance (the stage records its
+    input by hash; pandas would deep-copy ``attrs`` into every column and slice taken).
+
+    Numeric columns without nulls, and float columns (nulls as NaN), are taken from Arrow
+    one column at a time, each its own array: the values of ``Table.to_pandas`` without the
+    2-D block it gathers the float columns into (one more copy of the whole table). Any
+    other column (the trial and sensor dictionaries, an integer column with nulls) is
+    converted by pandas as before."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path, columns=columns)
+    data = {}
+    for name in table.column_names:
+        col = table.column(name)
+        typ = col.type
+        if pa.types.is_floating(typ) or (pa.types.is_integer(typ) and col.null_count == 0):
+            data[name] = col.to_numpy()
+        else:
+            data[name] = table.select([name]).to_pandas()[name]
+    return pd.DataFrame(data, copy=False)
+
+
 def _str_codes(col: pd.Series) -> tuple[np.ndarray, list[str]]:
     """Codes of a column's values as strings, in order of first appearance (what
     ``col.astype(str)`` then grouping with ``sort=False`` gives), without converting every
@@ -490,10 +522,7 @@ def preprocess_study(study: Study | str, overrides: dict | None = None) -> dict:
     src_t = paths.ingested_dir(st.name) / "trials.parquet"
     if not src.exists():
         raise InputError("no ingested samples; run `boresight ingest` first", path=src)
-    samples = read_parquet(src, columns=_columns_present(src, SAMPLE_COLUMNS))
-    # the input's provenance is recorded by hash below; pandas would deep-copy it into
-    # every column and slice taken from the table
-    samples.attrs.clear()
+    samples = _read_samples(src, _columns_present(src, SAMPLE_COLUMNS))
     trials_tab = (
         read_parquet(src_t)
         if src_t.exists()
