@@ -361,3 +361,28 @@ def test_look_rotation_a_component_at_a_time_equals_the_row_form_to_the_bit():
             got, ref = look_rotation(*args), _look_rotation_rows(*args)
             assert got.shape == ref.shape
             assert got.tobytes() == ref.tobytes()
+
+
+def test_optical_noise_is_the_unscaled_draws_in_their_order():
+    """Optical tracker noise does not depend on distance: the measured positions are the true
+    ones plus the second draw of the stream (after the timestamp jitter) times
+    ``position_sd_m``, bit for bit (the form with a scale of 1 everywhere gives the same
+    products), and the orientation noise is the third draw as rotation vectors (hand check
+    of the angle against scipy's rotation magnitude)."""
+    from scipy.spatial.transform import Rotation
+
+    from pipeline.geometry.quaternion import quat_angle_between
+
+    n = 400
+    rng = np.random.default_rng(21)
+    pos = rng.normal(0.0, 0.1, (n, 3)) + [0.0, 0.0, 1.6]
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    tm = TrackerModel(kind="optical", position_sd_m=0.001, orientation_sd_deg=0.5)
+    out = measure(np.random.default_rng(5), pos, q, tm)
+    ref = np.random.default_rng(5)
+    ref.standard_normal(n)  # timestamp jitter
+    z = ref.standard_normal((n, 3))
+    rv = ref.standard_normal((n, 3)) * np.radians(0.5)
+    np.testing.assert_array_equal(out.position_m, pos + z * (0.001 * np.ones(n))[:, None])
+    ang = np.degrees(quat_angle_between(out.quat, q))
+    np.testing.assert_allclose(ang, np.degrees(Rotation.from_rotvec(rv).magnitude()), atol=1e-9)

@@ -347,3 +347,27 @@ def test_rows_as_bytes_equal_the_text_encoded(fmts, nan):
     one = writers._format_rows_bytes(np.array([[2.9, -0.0000004, 1.5]]), fmts, ",", "\r\n")
     if fmts[0] == "%d":
         assert one == b"2,-0.000000,1.500000\r\n"
+
+
+def test_repeated_columns_remembered_give_the_text_of_printf():
+    """Columns marked as repeating (cells remembered by content) give the same rows as
+    Python's ``%``, on the first call and on later calls that share them, with NaN, -0.0 and
+    a width in the remembered columns; more distinct columns than the memo holds."""
+    from pipeline.simulate import _numtext
+
+    rng = np.random.default_rng(9)
+    fmts = ["%d", "%8.3f", "%.6f", "%.6f"]
+    base = np.column_stack([np.arange(40.0), np.arange(40) / 7.0 - 2.0])
+    base[3, 1], base[4, 1] = np.nan, -0.0
+    for k in range(_numtext._REPEAT_MEMO_SIZE + 4):
+        v = np.column_stack([base + (k // 2), rng.normal(size=(40, 2)) * 10 ** (k % 5)])
+        v[k % 40, 3] = np.nan
+        for nan in ("", "n/a"):
+            ref = "".join(
+                ",".join(nan if x != x else f % x for f, x in zip(fmts, row)) + "\r\n"
+                for row in v.tolist()
+            )
+            mat = _numtext.format_rows(v, fmts, ",", "\r\n", nan=nan, repeat=(0, 1))
+            assert mat is not None
+            assert _numtext.matrix_bytes(mat).decode("ascii") == ref
+    assert len(_numtext._REPEAT_MEMO) <= _numtext._REPEAT_MEMO_SIZE

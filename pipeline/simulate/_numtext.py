@@ -156,12 +156,45 @@ def _cells(block: np.ndarray, kind: str, d: int, width: int, nan: bytes) -> np.n
     return out.reshape((w,) + shape)
 
 
+#: cells of the columns callers mark as repeating from call to call (the frame and time
+#: columns of every export of a study), by format, NaN text and the column's bytes
+_REPEAT_MEMO: dict[tuple, np.ndarray] = {}
+_REPEAT_MEMO_SIZE = 16
+
+
+def _repeat_cells(col: np.ndarray, spec: tuple, nan: bytes) -> np.ndarray | None:
+    """``(w, n)`` cells of one column, remembered by its content (a column's cells depend
+    on nothing else: the width of a group only adds filler, which is dropped)."""
+    key = (spec, nan, col.tobytes())
+    c = _REPEAT_MEMO.get(key)
+    if c is None:
+        kind, d, width = spec
+        c = _cells(col[:, None], kind, d, width, nan)
+        if c is None:
+            return None
+        c = c[:, 0]
+        c.flags.writeable = False
+        if len(_REPEAT_MEMO) >= _REPEAT_MEMO_SIZE:
+            _REPEAT_MEMO.pop(next(iter(_REPEAT_MEMO)))
+        _REPEAT_MEMO[key] = c
+    return c
+
+
 def format_rows(
-    values: np.ndarray, fmts: list[str], sep: str, eol: str, nan: str = "", lead: str = ""
+    values: np.ndarray,
+    fmts: list[str],
+    sep: str,
+    eol: str,
+    nan: str = "",
+    lead: str = "",
+    repeat=(),
 ) -> np.ndarray | None:
     """Rows ``lead + sep.join(fmt % v) + eol`` of a 2-D float array as a ``(n, width)``
     uint8 matrix with 0 as filler (see :func:`matrix_bytes`); None when a format or a value
-    is outside what this module reproduces exactly (the caller then uses Python's ``%``)."""
+    is outside what this module reproduces exactly (the caller then uses Python's ``%``).
+
+    ``repeat``: indices of columns likely to recur unchanged in later calls (a frame
+    counter, a time base); their cells are remembered by content and reused."""
     v = np.asarray(values, float)
     if v.ndim != 2 or v.shape[1] != len(fmts) or len(fmts) == 0:
         return None
@@ -170,10 +203,15 @@ def format_rows(
         return None
     n, m = v.shape
     nan_b, sep_b, eol_b, lead_b = (s.encode("ascii") for s in (nan, sep, eol, lead))
+    cells: list[np.ndarray | None] = [None] * m
     groups: dict[tuple, list[int]] = {}
     for j, s in enumerate(specs):
-        groups.setdefault(s, []).append(j)
-    cells: list[np.ndarray | None] = [None] * m
+        if j in repeat:
+            cells[j] = _repeat_cells(np.ascontiguousarray(v[:, j]), s, nan_b)
+            if cells[j] is None:
+                return None
+        else:
+            groups.setdefault(s, []).append(j)
     for (kind, d, width), cols in groups.items():
         # the group's columns gathered straight into one contiguous (g, n) block: _cells
         # then takes its transpose without another copy

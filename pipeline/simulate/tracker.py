@@ -89,7 +89,7 @@ def measure(
         d = np.linalg.norm(pos - np.asarray(model.emitter_m), axis=1)
         scale = (d / model.reference_distance_m) ** 2
     elif model.kind == "optical":
-        scale = np.ones(n)
+        scale = None  # noise independent of the distance: a scale of 1 (products by 1.0 are exact)
     else:
         from ..errors import InputError
 
@@ -97,8 +97,12 @@ def measure(
             f"unknown tracker kind {model.kind!r}; expected magnetic or optical",
             key="simulate.tracker.kind",
         )
-    pn = rng.standard_normal((n, 3)) * (model.position_sd_m * scale)[:, None]
-    rv = rng.standard_normal((n, 3)) * np.radians(model.orientation_sd_deg) * scale[:, None]
+    if scale is None:
+        pn = rng.standard_normal((n, 3)) * model.position_sd_m
+        rv = rng.standard_normal((n, 3)) * np.radians(model.orientation_sd_deg)
+    else:
+        pn = rng.standard_normal((n, 3)) * (model.position_sd_m * scale)[:, None]
+        rv = rng.standard_normal((n, 3)) * np.radians(model.orientation_sd_deg) * scale[:, None]
     out_p = pos + pn
     out_q = quat_multiply(rotation_to_quat(Rotation.from_rotvec(rv)), quat)
     spike = rng.random(n) < model.spike_rate

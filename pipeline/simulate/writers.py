@@ -125,13 +125,14 @@ def head_markers(pos_m: np.ndarray, quat: np.ndarray, markers: dict | None = Non
 
 
 def _format_rows_bytes(
-    values: np.ndarray, fmts: list[str], sep: str, eol: str, nan: str = ""
+    values: np.ndarray, fmts: list[str], sep: str, eol: str, nan: str = "", repeat=()
 ) -> bytes:
     """:func:`_format_rows` encoded as UTF-8 (what :func:`atomic_write_text` writes), without
-    decoding and encoding again the text the numpy formatter gives as bytes."""
+    decoding and encoding again the text the numpy formatter gives as bytes. ``repeat``:
+    columns that recur from file to file (see :func:`_numtext.format_rows`)."""
     v = np.asarray(values, float)
     if len(v):
-        mat = _numtext.format_rows(v, fmts, sep, eol, nan=nan)
+        mat = _numtext.format_rows(v, fmts, sep, eol, nan=nan, repeat=repeat)
         if mat is not None:
             return _numtext.matrix_bytes(mat)
     return _format_rows(v, fmts, sep, eol, nan=nan).encode("utf-8")
@@ -341,7 +342,8 @@ def write_motive(
         lost = _lost(p_src, q_src)
         vals += [q_src[:, [1, 2, 3, 0]], p_src, np.where(lost, np.nan, marker_error_m)[:, None]]
         fmts += ["%.6f"] * 8
-    body = _format_rows_bytes(np.concatenate(vals, axis=1), fmts, ",", "\r\n")
+    # the frame and time columns are the same in every export of a study's trials
+    body = _format_rows_bytes(np.concatenate(vals, axis=1), fmts, ",", "\r\n", repeat=(0, 1))
     atomic_write_bytes(path, head.encode("utf-8") + body)
 
 
