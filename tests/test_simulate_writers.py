@@ -352,22 +352,27 @@ def test_rows_as_bytes_equal_the_text_encoded(fmts, nan):
 def test_repeated_columns_remembered_give_the_text_of_printf():
     """Columns marked as repeating (cells remembered by content) give the same rows as
     Python's ``%``, on the first call and on later calls that share them, with NaN, -0.0 and
-    a width in the remembered columns; more distinct columns than the memo holds."""
+    a width in the remembered columns; a column of one value and NaN (the value's cell
+    reused), also 0.0 mixed with -0.0 (two values); more distinct columns than the memo
+    holds."""
     from pipeline.simulate import _numtext
 
     rng = np.random.default_rng(9)
-    fmts = ["%d", "%8.3f", "%.6f", "%.6f"]
+    fmts = ["%d", "%8.3f", "%.6f", "%.6f", "%9.4f", "%.6f"]
     base = np.column_stack([np.arange(40.0), np.arange(40) / 7.0 - 2.0])
     base[3, 1], base[4, 1] = np.nan, -0.0
     for k in range(_numtext._REPEAT_MEMO_SIZE + 4):
-        v = np.column_stack([base + (k // 2), rng.normal(size=(40, 2)) * 10 ** (k % 5)])
+        const = np.full((40, 2), [0.0002, 0.0])
+        const[rng.random((40, 2)) < 0.2] = np.nan
+        const[5, 1] = -0.0 if k % 2 else 0.0
+        v = np.column_stack([base + (k // 2), rng.normal(size=(40, 2)) * 10 ** (k % 5), const])
         v[k % 40, 3] = np.nan
         for nan in ("", "n/a"):
             ref = "".join(
                 ",".join(nan if x != x else f % x for f, x in zip(fmts, row)) + "\r\n"
                 for row in v.tolist()
             )
-            mat = _numtext.format_rows(v, fmts, ",", "\r\n", nan=nan, repeat=(0, 1))
+            mat = _numtext.format_rows(v, fmts, ",", "\r\n", nan=nan, repeat=(0, 1, 4, 5))
             assert mat is not None
             assert _numtext.matrix_bytes(mat).decode("ascii") == ref
     assert len(_numtext._REPEAT_MEMO) <= _numtext._REPEAT_MEMO_SIZE

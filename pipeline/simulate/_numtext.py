@@ -164,7 +164,26 @@ _REPEAT_MEMO_SIZE = 16
 
 def _repeat_cells(col: np.ndarray, spec: tuple, nan: bytes) -> np.ndarray | None:
     """``(w, n)`` cells of one column, remembered by its content (a column's cells depend
-    on nothing else: the width of a group only adds filler, which is dropped)."""
+    on nothing else: the width of a group only adds filler, which is dropped). A column of
+    one value and NaN (a constant with lost rows) is the remembered cell of that value with
+    the NaN cells written in."""
+    isnan = np.isnan(col)
+    if len(col) > 1 and isnan.any():
+        first = col[np.argmin(isnan)]
+        if not np.isnan(first) and bool(((col == first) | isnan).all()):
+            # one value, bit for bit (a -0.0 among 0.0 is another value)
+            same = col.view(np.uint64)[~isnan] == np.array(first).view(np.uint64)
+            if bool(same.all()):
+                one = _repeat_cells(np.array([first]), spec, nan)
+                if one is None:
+                    return None
+                w = max(one.shape[0], len(nan))
+                out = np.zeros((w, len(col)), np.uint8)
+                out[w - one.shape[0] :] = one
+                out[:, isnan] = 0
+                if nan:
+                    out[w - len(nan) :, isnan] = np.frombuffer(nan, np.uint8)[:, None]
+                return out
     key = (spec, nan, col.tobytes())
     c = _REPEAT_MEMO.get(key)
     if c is None:
@@ -194,7 +213,8 @@ def format_rows(
     is outside what this module reproduces exactly (the caller then uses Python's ``%``).
 
     ``repeat``: indices of columns likely to recur unchanged in later calls (a frame
-    counter, a time base); their cells are remembered by content and reused."""
+    counter, a time base) or to hold one value and NaN; their cells are remembered by
+    content and reused."""
     v = np.asarray(values, float)
     if v.ndim != 2 or v.shape[1] != len(fmts) or len(fmts) == 0:
         return None

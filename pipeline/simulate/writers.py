@@ -342,8 +342,10 @@ def write_motive(
         lost = _lost(p_src, q_src)
         vals += [q_src[:, [1, 2, 3, 0]], p_src, np.where(lost, np.nan, marker_error_m)[:, None]]
         fmts += ["%.6f"] * 8
-    # the frame and time columns are the same in every export of a study's trials
-    body = _format_rows_bytes(np.concatenate(vals, axis=1), fmts, ",", "\r\n", repeat=(0, 1))
+    # the frame and time columns are the same in every export of a study's trials, the
+    # marker error is one value where not lost
+    repeat = (0, 1, *range(9, len(fmts), 8))
+    body = _format_rows_bytes(np.concatenate(vals, axis=1), fmts, ",", "\r\n", repeat=repeat)
     atomic_write_bytes(path, head.encode("utf-8") + body)
 
 
