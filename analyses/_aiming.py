@@ -583,10 +583,10 @@ def tangent_samples(
 def _tangent_rows(samples: pd.DataFrame, trials_kept, max_per_trial: int) -> pd.DataFrame:
     """:func:`tangent_samples` without compensation, all trials at once over the whole columns:
     each step does what :func:`pipeline.measures.aiming.tangent_angles` does on one trial's
-    finite rows, element by element (the normalisations, the mean as a sum in row order, the
-    tangent frame of each mean, the same ``einsum`` contraction of each row with its trial's
-    frame, the angles on the same strided columns), so the values are those of the per-trial
-    loop to the bit (tests/test_grouped_measures.py compares them with ``==``)."""
+    finite rows, element by element on each coordinate's column (the normalisations, the mean
+    as a sum in row order, the tangent frame of each mean, the contraction of each row with
+    its trial's frame in the order ``einsum`` sums it, the angles), so the values are those of
+    the per-trial loop to the bit (tests/test_grouped_measures.py compares them with ``==``)."""
     g = grouped(samples)
     keep = set(str(t) for t in trials_kept)
     want = np.array([str(n) in keep for n in g.names], bool)
@@ -596,21 +596,25 @@ def _tangent_rows(samples: pd.DataFrame, trials_kept, max_per_trial: int) -> pd.
         return pd.DataFrame(columns=cols)
     n_seg = len(idx)
     seg = np.repeat(np.arange(n_seg), np.diff(off))
-    d1 = am.as_directions(am.take_rows(g.dir, rows_k))  # tangent_angles: as_directions(x)
-    m = _seg_mean_direction(d1, seg, n_seg)  # mean_direction(d): normalises d once more
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # tangent_angles: as_directions(x), a column at a time
+        d1 = am.unit_columns(*am.columns(am.take_columns(g.dir, rows_k)))
+        # mean_direction(d): each row normalised once more, summed in row order
+        s = np.stack(
+            [np.bincount(seg, weights=c, minlength=n_seg) for c in am.unit_columns(*d1)], 1
+        )
+        m = s / np.linalg.norm(s, axis=1, keepdims=True)
     f = am.tangent_frame(m)  # (S, 3, 3); as_directions(m) inside, as for one trial
     t = g.t[rows_k]
     if max_per_trial:  # the rows kept (each row's angles depend on it and its trial's frame)
         sel = np.concatenate(
             [off[k] + _subsample(int(off[k + 1] - off[k]), max_per_trial) for k in range(n_seg)]
         )
-        seg, t, d1 = seg[sel], t[sel], d1[sel]
-    c = np.empty_like(d1)
-    for a in range(0, len(d1), am.BLOCK_ROWS):
-        sl = slice(a, min(a + am.BLOCK_ROWS, len(d1)))
-        c[sl] = np.einsum("ik,ijk->ij", d1[sl], f[seg[sl]])
-    yaw = np.degrees(np.arctan2(c[..., 0], c[..., 1]))
-    pitch = np.degrees(np.arctan2(c[..., 2], np.hypot(c[..., 0], c[..., 1])))
+        seg, t, d1 = seg[sel], t[sel], tuple(c[sel] for c in d1)
+    yaw, pitch = np.empty(len(seg)), np.empty(len(seg))
+    for a in range(0, len(seg), am.BLOCK_ROWS):
+        sl = slice(a, min(a + am.BLOCK_ROWS, len(seg)))
+        yaw[sl], pitch[sl] = am.tangent_columns(tuple(c[sl] for c in d1), f, seg[sl])
     return pd.DataFrame(
         {
             "trial": g.names[idx].astype(str).astype(object)[seg],

@@ -582,8 +582,9 @@ def take_columns(a, mask) -> np.ndarray:
     return out.T
 
 
-def _unit_cols(x, y, z):
-    """``a / |a|`` of the rows given as columns (:func:`as_directions` of 3-vectors)."""
+def unit_columns(x, y, z):
+    """``a / |a|`` of the rows given as columns (:func:`as_directions` of 3-vectors, the
+    same bits)."""
     n = np.sqrt(x * x + y * y + z * z)
     return x / n, y / n, z / n
 
@@ -645,7 +646,7 @@ def _kappa_from_delta(delta: np.ndarray, n: np.ndarray) -> np.ndarray:
     return out
 
 
-def _tangent_cols(d, f, g):
+def tangent_columns(d, f, g):
     """Yaw and pitch (degrees) of unit rows ``d`` (columns) in the tangent frames ``f[g]``
     (:func:`tangent_angles`: the contraction with each frame row as ``einsum`` sums it)."""
     fr = [tuple(np.ascontiguousarray(f[:, j, k]).take(g) for k in range(3)) for j in range(3)]
@@ -661,7 +662,7 @@ def _seg_tangent(d, m, seg):
     f = tangent_frame(m)  # (S, 3, 3): rows e_right, m, e_up
     yaw, pitch = np.empty(len(seg)), np.empty(len(seg))
     for sl in _blocks(len(seg)):
-        yaw[sl], pitch[sl] = _tangent_cols(tuple(c[sl] for c in d), f, seg[sl])
+        yaw[sl], pitch[sl] = tangent_columns(tuple(c[sl] for c in d), f, seg[sl])
     return yaw, pitch
 
 
@@ -729,7 +730,7 @@ def segment_measures(
         d = columns(forward_vectors(xa, forward))
     elif xa.ndim == 2 and xa.shape[-1] == 3:
         with np.errstate(invalid="ignore", divide="ignore"):
-            d = _unit_cols(*columns(xa))
+            d = unit_columns(*columns(xa))
     else:
         as_directions(xa)  # raises the shape error
         raise AssertionError("unreachable")
@@ -809,7 +810,7 @@ def segment_measures(
                 for j in range(3):
                     ub[j][bad] = np.nan
                     ub[j] -= e0b[j]
-                for j, c in enumerate(_unit_cols(*ub)):
+                for j, c in enumerate(unit_columns(*ub)):
                     u[j][sl] = c
             okp = np.isfinite(u[0]) & np.isfinite(u[1]) & np.isfinite(u[2])
             if not okp.all():
