@@ -286,3 +286,32 @@ def test_run_chunk_same_as_cells_alone(seed):
     for i, c in enumerate(cells):
         alone = run_chunk(g, [c])
         np.testing.assert_allclose(both["values"][i], alone["values"][0], rtol=1e-9, atol=1e-9)
+
+
+def test_iterations_table_text_factors_are_categoricals_of_each_rows_cell(tmp_path):
+    import pandas as pd
+
+    from pipeline.store import write_parquet
+
+    g = _grid(
+        points=(9,),
+        patterns=("Sequential", "Magic"),
+        noise_models=("normal", "fixed"),
+        noise_px=(1.0,),
+        iterations=4,
+    )
+    r = run_montecarlo(g, show_progress=False)
+    it = r.iterations()
+    assert isinstance(it.pattern.dtype, pd.CategoricalDtype)
+    assert isinstance(it.noise_model.dtype, pd.CategoricalDtype)
+    # each row holds its cell's factors (by hand: the cell index of the row)
+    cells = r.cells
+    assert list(it.pattern.astype(str)) == [cells[c].pattern for c in it.cell]
+    assert list(it.noise_model.astype(str)) == [cells[c].noise_model for c in it.cell]
+    assert len(it) == len(cells) * len(r.decompositions) * 4
+    # written and read back: the same names in every row
+    path = tmp_path / "it.parquet"
+    write_parquet(it, path, {"seed": 1})
+    back = pd.read_parquet(path)
+    assert list(back.pattern.astype(str)) == list(it.pattern.astype(str))
+    assert list(back.noise_model.astype(str)) == list(it.noise_model.astype(str))

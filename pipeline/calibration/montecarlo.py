@@ -781,6 +781,11 @@ class MonteCarloResult:
         parameter (:data:`PARAMETERS`) and per DLT quantity (:data:`DLT_QUANTITIES`)."""
         nc, nd, B, npar = self.values.shape
         cf = self.cell_frame()
+        # the text factors as categoricals: a million rows hold codes into a few names (the
+        # same values; Parquet stores them dictionary-encoded either way, now without
+        # converting a million strings first)
+        for col in ("pattern", "noise_model"):
+            cf[col] = pd.Categorical(cf[col])
         idx_cell = np.repeat(np.arange(nc), nd * B)
         out = cf.iloc[idx_cell].reset_index(drop=True)
         # codes into the categories, not a million strings to look up
