@@ -67,8 +67,7 @@ def _cells(block: np.ndarray, kind: str, d: int, width: int, nan: bytes) -> np.n
     has_nan = bool(isnan.any())
     if has_nan:
         x = np.where(isnan, 0.0, x)
-    if not np.isfinite(x).all():
-        return None
+    # an infinite value is refused below: it makes the largest magnitude infinite
     if kind == "d":
         k = np.trunc(x)
         if (np.abs(k) >= _LIMIT).any():
@@ -86,10 +85,10 @@ def _cells(block: np.ndarray, kind: str, d: int, width: int, nan: bytes) -> np.n
         # half-integer rounds like its exact value; the few closer ones are rounded exactly.
         # The bound is taken at the largest |s|: that can only add cells to round exactly
         # (which gives their printf digits too), never leave one out
+        # |s - k| <= 1/2 is exact (Sterbenz), so |(|s - k| - 1/2)| is 1/2 - |s - k|, to the bit
         off = np.subtract(s, k, out=s)
         np.abs(off, out=off)
-        off -= 0.5
-        np.abs(off, out=off)
+        np.subtract(0.5, off, out=off)
         amb = off <= max(top_s * 2.0**-50, 2.0**-60)
         if has_nan:
             amb &= ~isnan
@@ -102,7 +101,14 @@ def _cells(block: np.ndarray, kind: str, d: int, width: int, nan: bytes) -> np.n
         neg = np.signbit(x)
     if has_nan:
         neg &= ~isnan
-    ip = mag // _POW10[d] if d else mag
+    # the magnitudes in 32-bit integers where they fit (half the memory, faster division)
+    q = mag.astype(np.int32) if int(mag.max()) < 2**31 else mag
+    if not d:
+        ip = q
+    elif 10**d > np.iinfo(q.dtype).max:  # every magnitude below 10^d: no integer digits
+        ip = np.zeros_like(q)
+    else:
+        ip = q // 10**d
     # digits of the integer part (at least one)
     top = int(ip.max()) if ip.size else 0
     nd = np.ones(ip.shape, np.int8)
@@ -115,9 +121,7 @@ def _cells(block: np.ndarray, kind: str, d: int, width: int, nan: bytes) -> np.n
     w = max(width, int(length.max()) if length.size else 1, len(nan))
     out = np.zeros((w, x.size), np.uint8)
     any_neg = bool(neg.any())
-    # digit j from the right of the magnitude (decimals first), from chunks of three; the
-    # chunks in 32-bit integers where the magnitudes fit (half the memory, faster division)
-    q = mag.astype(np.int32) if int(mag.max()) < 2**31 else mag
+    # digit j from the right of the magnitude (decimals first), from chunks of three
     q2 = np.empty_like(q)
     c = np.empty(q.shape, np.intp)
     j = 0
