@@ -563,3 +563,45 @@ def test_rel_is_relative_to_the_resolved_root(tmp_path, monkeypatch):
     got = [rel(p) for p in cases]
     assert got == [ref(p) for p in cases]
     assert got[:2] == ["data/x.json", "."] and got[4] == "data/z.parquet"
+
+
+def test_import_scan_of_statements_finds_what_ast_walk_finds():
+    """Every module of the source tree: the imports found by visiting only the statements
+    equal those found by visiting every node with ``ast.walk`` (the reference written here)."""
+    import ast
+
+    from pipeline.run import hashing
+
+    def reference(tree, name, is_package):
+        package = name if is_package else name.rpartition(".")[0]
+        out = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                out |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                base = package.split(".")
+                if node.level > 1:
+                    base = base[: len(base) - (node.level - 1)]
+                mod = (
+                    ".".join(base + ([node.module] if node.module else []))
+                    if node.level
+                    else node.module or ""
+                )
+                out.add(mod)
+                out |= {f"{mod}.{a.name}" for a in node.names if a.name != "*"}
+        return out
+
+    files = [f for d in ("pipeline", "analyses") for f in (hashing.SRC_ROOT / d).rglob("*.py")]
+    assert len(files) > 50
+    lazy = 0
+    for f in files:
+        rel = f.relative_to(hashing.SRC_ROOT).with_suffix("")
+        is_package = f.name == "__init__.py"
+        name = ".".join(rel.parts[:-1] if is_package else rel.parts)
+        tree = ast.parse(f.read_text(encoding="utf-8"))
+        got = hashing._imported(tree, name, is_package)
+        assert got == reference(tree, name, is_package), f
+        lazy += any(
+            isinstance(n, (ast.Import, ast.ImportFrom)) and n.col_offset > 0 for n in ast.walk(tree)
+        )
+    assert lazy > 10  # the tree has indented imports (in functions, branches), found too

@@ -257,3 +257,25 @@ def test_ready_stages_go_first_to_the_study_with_fewest_started():
     assert sorted(ready, key=parallel.dispatch_key(prio, started, rank)) == [c1, b1, a1, a2]
     started["b"] = 2  # the same count: study order
     assert sorted(ready, key=parallel.dispatch_key(prio, started, rank)) == [c1, a1, a2, b1]
+
+
+def test_written_records_include_the_files_of_a_written_folder(tmp_path):
+    """A stage that renames a filled temporary folder into place has "written" the folder:
+    the records of the files inside it go back to the main process (which would otherwise
+    hash every raw log again), and a file outside it does not."""
+    from pipeline.run.hashing import HashCache
+    from pipeline.store import sha256_file
+
+    raw = tmp_path / "raw"
+    (raw / "sub-01").mkdir(parents=True)
+    a, b, other = raw / "a.csv", raw / "sub-01" / "b.csv", tmp_path / "rawish.csv"
+    for p, text in ((a, "1,2\n"), (b, "3,4\n"), (other, "5\n")):
+        p.write_text(text)
+    cache = HashCache(tmp_path / "hashes.json")
+    for p in (a, b, other):
+        cache.sha(p)
+    got = parallel.written_records(cache, [str(raw)])
+    assert sorted(got) == sorted(str(p) for p in (a, b))
+    assert got[str(b)][4] == sha256_file(b)  # the record's digest, as hashed afresh
+    only = parallel.written_records(cache, [str(other)])
+    assert list(only) == [str(other)]

@@ -154,7 +154,7 @@ def _imported(tree: ast.AST, name: str, is_package: bool) -> set[str]:
     ``a.b``, which is kept only when it is a module)."""
     package = name if is_package else name.rpartition(".")[0]
     out: set[str] = set()
-    for node in ast.walk(tree):
+    for node in _statements(tree):
         if isinstance(node, ast.Import):
             out |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom):
@@ -167,6 +167,25 @@ def _imported(tree: ast.AST, name: str, is_package: bool) -> set[str]:
             out.add(mod)
             out |= {f"{mod}.{a.name}" for a in node.names if a.name != "*"}
     return out
+
+
+#: the fields of a node that hold statements (an import is a statement, so it is found in
+#: these lists only: a body, an else, a finally, the handlers of a try, the cases of a match)
+_BLOCKS = ("body", "orelse", "finalbody", "handlers", "cases")
+
+
+def _statements(tree: ast.AST):
+    """Every statement of ``tree`` at any depth (function and class bodies, branches,
+    handlers, cases), without visiting the expressions: the nodes among which
+    :func:`ast.walk` finds the imports, at a tenth of the nodes."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        yield node
+        for field in _BLOCKS:
+            sub = getattr(node, field, None)
+            if sub:
+                stack.extend(sub)
 
 
 def _data_folders(f: Path, text: str, root: Path) -> list[Path]:

@@ -35,10 +35,11 @@ import signal
 import threading
 import time
 from collections.abc import Iterable
+from pathlib import Path
 
 from .. import alongside
 from .executor import Outcome, Plan, decide, execute, record, start_line, summary, todo
-from .hashing import HashCache
+from .hashing import HashCache, resolved
 
 log = logging.getLogger("boresight.run")
 
@@ -181,15 +182,21 @@ def _end_with(run_pid: int) -> None:
         time.sleep(0.2)
 
 
-def _run_in_worker(study: str, sname: str, overrides: dict, failures: dict) -> Outcome:
+def _run_in_worker(
+    study: str, sname: str, overrides: dict, failures: dict, known: dict | None = None
+) -> Outcome:
     """Run one stage in this worker; the study's stages are built once per worker (and with
-    them the tables its analyses share), for the last two studies it ran."""
+    them the tables its analyses share), for the last two studies it ran. ``known``: file
+    hash records of the main process (each is used only while the file's size, times and
+    inode are those recorded, so an older one is never taken for a file written since)."""
     from ..study import load_study
     from .graph import build_stages
 
     cache = _WORKER.get("cache")
     if cache is None:
         cache = _WORKER["cache"] = HashCache()
+    if known:
+        cache.table.update(known)
     studies = _WORKER.setdefault("studies", {})
     key = (study, repr(sorted(overrides.items())))
     if key not in studies:
@@ -202,7 +209,19 @@ def _run_in_worker(study: str, sname: str, overrides: dict, failures: dict) -> O
     ru = resource.getrusage(resource.RUSAGE_SELF)
     out.process_cpu_s = ru.ru_utime + ru.ru_stime  # this worker's, since it started
     # the hashes of what it wrote, so the main process need not read those files again
-    out.hashes = {k: cache.table[k] for k in out.written_abs if k in cache.table}
+    out.hashes = written_records(cache, out.written_abs)
+    return out
+
+
+def written_records(cache: HashCache, written: list[str]) -> dict:
+    """The hash records ``cache`` holds for the files ``written``, and for the files inside
+    each written folder (a stage that fills a temporary folder and renames it, as the
+    simulation does, has written the folder)."""
+    out = {k: cache.table[k] for k in written if k in cache.table}
+    folders = [str(resolved(Path(k))).rstrip(os.sep) + os.sep for k in written if os.path.isdir(k)]
+    if folders:
+        inside = tuple(folders)
+        out.update({k: r for k, r in cache.table.items() if k.startswith(inside)})
     return out
 
 
@@ -278,7 +297,9 @@ def run_plans(
                 started[n[0]] += 1
                 plan = by_name[n[0]]
                 log.info(start_line(plan, n[1]))
-                fut = pool.submit(_run_in_worker, n[0], n[1], overrides, dict(plan.out.failures))
+                fut = pool.submit(
+                    _run_in_worker, n[0], n[1], overrides, dict(plan.out.failures), cache.table
+                )
                 running[fut] = n
             if not running:
                 if pending and not ready:  # only a cycle of studies reading each other
