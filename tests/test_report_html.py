@@ -276,3 +276,22 @@ def test_same_table_links_one_csv_only_for_identical_content():
     assert not same_table(a, b.iloc[:1])
     assert not same_table(a, b.assign(extra=1))
     assert not same_table(a, b.astype({"n": float}))
+
+
+def test_templates_are_compiled_once_per_process():
+    """The second report of a process reuses the compiled template (the same object), and it
+    renders the same text as a template compiled afresh in a new environment."""
+    import jinja2
+
+    from pipeline.report import html
+
+    first = html._env().get_template("index.html")
+    assert html._env().get_template("index.html") is first
+    fresh = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(html.TEMPLATES)),
+        autoescape=True,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    ).get_template("index.html")
+    assert first.render(studies=[], version="0") == fresh.render(studies=[], version="0")

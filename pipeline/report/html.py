@@ -28,6 +28,7 @@ claims.
 from __future__ import annotations
 
 import json
+from functools import cache
 from pathlib import Path
 
 from .. import __version__, paths
@@ -74,7 +75,11 @@ def format_test_ci(t: dict) -> str:
     return format_ci(t.get("ci_low"), t.get("ci_high"), t.get("ci_level") or 0.95)
 
 
+@cache
 def _env():
+    """The templates' environment, one per process: each template is compiled once (a
+    compile is about 0.3 s), not once per report; Jinja reloads a template whose file
+    changed."""
     import jinja2
 
     env = jinja2.Environment(
