@@ -605,3 +605,22 @@ def test_import_scan_of_statements_finds_what_ast_walk_finds():
             isinstance(n, (ast.Import, ast.ImportFrom)) and n.col_offset > 0 for n in ast.walk(tree)
         )
     assert lazy > 10  # the tree has indented imports (in functions, branches), found too
+
+
+def test_a_code_version_passed_from_the_main_process_is_used_as_given():
+    """A worker takes the version the main process computed for a stage's modules (the
+    same sha256 a scan of its own would give, so manifests are identical either way)."""
+    from pipeline.run import hashing
+
+    roots = ("pipeline.run.hashing",)
+    hashing.clear_caches()
+    own = hashing.code_version(roots)
+    hashing.clear_caches()
+    hashing.KNOWN_CODE[roots] = own
+    try:
+        assert hashing.code_version(roots) == own
+        assert hashing.import_closure.cache_info().currsize == 0  # not scanned
+    finally:
+        hashing.clear_caches()
+    assert hashing.KNOWN_CODE == {}
+    assert hashing.code_version(roots) == own  # scanned again, the same

@@ -348,9 +348,16 @@ def import_closure(roots: tuple[str, ...], root: Path = SRC_ROOT) -> tuple[Path,
     return tuple(sorted(files))
 
 
+#: code versions computed by another process of the same run (the main process passes
+#: each worker the version of the stage it sends: the worker need not parse the closure)
+KNOWN_CODE: dict[tuple[str, ...], str] = {}
+
+
 @cache
 def code_version(roots: tuple[str, ...], root: Path = SRC_ROOT) -> str:
     """sha256 over the relative path and bytes of every file of the import closure."""
+    if root == SRC_ROOT and roots in KNOWN_CODE:
+        return KNOWN_CODE[roots]
     h = hashlib.sha256()
     for f in import_closure(roots, root):
         name = f.relative_to(root).as_posix() if f.is_relative_to(root) else f.as_posix()
@@ -363,6 +370,7 @@ def clear_caches() -> None:
     """Forget computed closures and versions (after the source changed)."""
     import_closure.cache_clear()
     code_version.cache_clear()
+    KNOWN_CODE.clear()
     _scan.cache_clear()
     _file_digest.cache_clear()
     _source.cache_clear()

@@ -39,7 +39,7 @@ from pathlib import Path
 
 from .. import alongside
 from .executor import Outcome, Plan, decide, execute, record, start_line, summary, todo
-from .hashing import HashCache, resolved
+from .hashing import HashCache, code_version, resolved
 
 log = logging.getLogger("boresight.run")
 
@@ -183,20 +183,29 @@ def _end_with(run_pid: int) -> None:
 
 
 def _run_in_worker(
-    study: str, sname: str, overrides: dict, failures: dict, known: dict | None = None
+    study: str,
+    sname: str,
+    overrides: dict,
+    failures: dict,
+    known: dict | None = None,
+    code: dict | None = None,
 ) -> Outcome:
     """Run one stage in this worker; the study's stages are built once per worker (and with
     them the tables its analyses share), for the last two studies it ran. ``known``: file
     hash records of the main process (each is used only while the file's size, times and
-    inode are those recorded, so an older one is never taken for a file written since)."""
+    inode are those recorded, so an older one is never taken for a file written since);
+    ``code``: the code versions the main process decided the stage's state with."""
     from ..study import load_study
     from .graph import build_stages
+    from .hashing import KNOWN_CODE
 
     cache = _WORKER.get("cache")
     if cache is None:
         cache = _WORKER["cache"] = HashCache()
     if known:
         cache.table.update(known)
+    if code:
+        KNOWN_CODE.update(code)
     studies = _WORKER.setdefault("studies", {})
     key = (study, repr(sorted(overrides.items())))
     if key not in studies:
@@ -297,8 +306,15 @@ def run_plans(
                 started[n[0]] += 1
                 plan = by_name[n[0]]
                 log.info(start_line(plan, n[1]))
+                roots = plan.stages[n[1]].code
                 fut = pool.submit(
-                    _run_in_worker, n[0], n[1], overrides, dict(plan.out.failures), cache.table
+                    _run_in_worker,
+                    n[0],
+                    n[1],
+                    overrides,
+                    dict(plan.out.failures),
+                    cache.table,
+                    {roots: code_version(roots)},
                 )
                 running[fut] = n
             if not running:
