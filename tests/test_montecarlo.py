@@ -315,3 +315,40 @@ def test_iterations_table_text_factors_are_categoricals_of_each_rows_cell(tmp_pa
     back = pd.read_parquet(path)
     assert list(back.pattern.astype(str)) == list(it.pattern.astype(str))
     assert list(back.noise_model.astype(str)) == list(it.noise_model.astype(str))
+
+
+@pytest.mark.parametrize("condition_numbers", [False, True])
+def test_summary_from_the_chunks_statistics_is_the_whole_grids_to_the_bit(condition_numbers):
+    import dataclasses
+
+    from pipeline.calibration.montecarlo import summarize_arrays
+
+    g = _grid(
+        points=(9, 16), noise_px=(0.0, 3.0), iterations=30, condition_numbers=condition_numbers
+    )
+    # small chunks: several per number of points, on two threads
+    r = run_montecarlo(g, show_progress=False, max_points_per_chunk=1000, threads=2)
+    assert r._cell_stats is not None
+    whole = summarize_arrays(dataclasses.replace(r, _cell_stats=None))  # one _stats call
+    got = r.summary()
+    assert list(got.columns) == list(whole.columns) and len(got) == len(whole)
+    for c in got.columns:
+        a, b = got[c].to_numpy(), whole[c].to_numpy()
+        if a.dtype == float:
+            assert np.array_equal(a.view(np.uint64), b.view(np.uint64)), c
+        else:
+            assert (a == b).all(), c
+
+
+def test_summary_of_a_grid_with_nan_is_computed_as_a_whole():
+    # coplanar points (no depth range) give NaN parameters: the nan-aware route for the grid
+    g = _grid(points=(9,), depths_m=(0.0, 0.5), noise_px=(1.0,), iterations=20)
+    r = run_montecarlo(g, show_progress=False, threads=2)
+    assert np.isnan(r.values[0]).any() and np.isfinite(r.values[1]).all()
+    assert r._cell_stats is None
+    s = r.summary()
+    row = s[(s.depth_range_m == 0.5) & (s.decomposition == "rq") & (s.parameter == "cx_px")]
+    vals = r.values[1, 0, :, 3]  # cell 1, rq, cx
+    # by numpy directly: the IQR and the SD with ddof 1
+    assert row["iqr"].iloc[0] == np.percentile(vals, 75) - np.percentile(vals, 25)
+    assert math.isclose(row["sd"].iloc[0], np.std(vals, ddof=1), rel_tol=1e-12)

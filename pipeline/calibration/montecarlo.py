@@ -768,6 +768,9 @@ class MonteCarloResult:
     truth: dict  #: decomposition -> (n_par,) nominal parameter values
     decompositions: tuple
     _summary: pd.DataFrame | None = None
+    #: per-cell statistics of ``values`` and ``dlt`` (:func:`_stats`) computed as the chunks
+    #: came in, or None (computed by :func:`summarize_arrays` then)
+    _cell_stats: tuple[dict, dict] | None = None
 
     def cell_frame(self) -> pd.DataFrame:
         rows = [asdict(c) for c in self.cells]
@@ -899,8 +902,11 @@ def percentiles(a: np.ndarray, q=(25.0, 50.0, 75.0)) -> np.ndarray:
 
 def summarize_arrays(res: MonteCarloResult) -> pd.DataFrame:
     nc, nd, B, npar = res.values.shape
-    s = _stats(res.values, axis=2)  # (nc, nd, npar)
-    d = _stats(res.dlt, axis=1)  # (nc, 3)
+    if res._cell_stats is not None:
+        s, d = res._cell_stats
+    else:
+        s = _stats(res.values, axis=2)  # (nc, nd, npar)
+        d = _stats(res.dlt, axis=1)  # (nc, 3)
     cf = res.cell_frame()
     frames = []
     truth = np.stack([res.truth[m] for m in res.decompositions])  # (nd, npar)
@@ -1128,6 +1134,7 @@ def run_montecarlo(
             dlt[i] = out["dlt"][j]
         bar.update(len(chunks[ci]))
 
+    cell_stats = None
     try:
         if client is not None:
             _run_on_client(client, grid, cells, chunks, store)
@@ -1155,10 +1162,17 @@ def run_montecarlo(
             else:
                 from concurrent.futures import ThreadPoolExecutor
 
+                def chunk_and_stats(ch):
+                    out = run_chunk(grid, [cells[i] for i in ch])
+                    return out, _chunk_stats(out)
+
                 with ThreadPoolExecutor(nt) as ex:
-                    outs = ex.map(lambda ch: run_chunk(grid, [cells[i] for i in ch]), chunks)
-                    for ci, out in enumerate(outs):
+                    outs = ex.map(chunk_and_stats, chunks)
+                    parts = []
+                    for ci, (out, st) in enumerate(outs):
                         store(ci, out)
+                        parts.append(st)
+                cell_stats = _join_chunk_stats(parts, chunks, len(cells))
     finally:
         bar.close()
     return MonteCarloResult(
@@ -1168,7 +1182,47 @@ def run_montecarlo(
         dlt=dlt,
         truth=_nominal(grid, decomps),
         decompositions=decomps,
+        _cell_stats=cell_stats,
     )
+
+
+def _chunk_stats(out: dict) -> tuple | None:
+    """:func:`_stats` of one chunk's values and DLT quantities with the route they took, or
+    None when a value or a reprojection error is not finite.
+
+    Each cell's statistics are computed along its own iterations, so they are the numbers
+    :func:`summarize_arrays` gets from the whole grid when every chunk took the same route
+    of :func:`_stats`: all values finite, and the condition numbers finite in every chunk or
+    NaN (not computed) in every chunk. Otherwise (a NaN among the values of some chunk: the
+    nan-aware route for every row of the grid) the grid is summarised as a whole."""
+    v, d = out["values"], out["dlt"]
+    if not np.isfinite(v).all() or not np.isfinite(d[..., 2]).all():
+        return None
+    cond = d[..., :2]
+    route = "finite" if np.isfinite(cond).all() else "nan" if np.isnan(cond).all() else None
+    if route is None:
+        return None
+    return _stats(v, axis=2), _stats(d, axis=1), route
+
+
+def _join_chunk_stats(parts: list, chunks: list, n_cells: int) -> tuple[dict, dict] | None:
+    """The chunks' statistics in cell order (None if any chunk has none, or the chunks took
+    different routes of :func:`_stats`)."""
+    if not parts or any(p is None for p in parts) or len({p[2] for p in parts}) != 1:
+        return None
+    order = np.concatenate([np.asarray(ch, dtype=np.intp) for ch in chunks])
+    if len(order) != n_cells:
+        return None
+    out = []
+    for k in range(2):
+        joined = {}
+        for key in parts[0][k]:
+            arr = np.concatenate([p[k][key] for p in parts])
+            res = np.empty_like(arr)
+            res[order] = arr
+            joined[key] = res
+        out.append(joined)
+    return out[0], out[1]
 
 
 def _run_on_client(client, grid, cells, chunks, store):
