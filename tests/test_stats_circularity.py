@@ -304,3 +304,53 @@ def test_autocorrelation_times_of_many_series_equal_one_by_one(n, phi, kind, see
     elif kind == 3:
         xs = [x * x for x in xs]
     assert _autocorrelation_times(xs) == [integrated_autocorrelation_time(x) for x in xs]
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.lists(st.integers(0, 4), min_size=1, max_size=12),
+    st.floats(-0.9, 0.9),
+    st.integers(1, 5),
+    st.integers(0, 2**32 - 1),
+)
+def test_effective_sample_sizes_of_many_datasets_equal_one_by_one(kinds, phi, chunk, seed):
+    """The second-moment effective sample sizes of many datasets, those of one length through
+    shared FFTs (in chunks), equal effective_sample_size_second_moments of each dataset
+    alone (==): datasets of two lengths, a constant series, a NaN, a short dataset. The
+    lengths are long enough (over 4096 spectrum values per dataset) for NumPy's complex product
+    over several datasets at once to round differently from the product over one."""
+    from pipeline.stats.autocorrelation import (
+        effective_sample_size_second_moments,
+        effective_sample_sizes_second_moments,
+    )
+
+    rng = _rng(seed)
+    datasets = []
+    for kind in kinds:
+        n = 3 if kind == 4 else (1500 if kind % 2 else 1400)
+        y, p = _ar1(rng, phi, n), _ar1(rng, phi, n) * 0.5 + 0.1
+        if kind == 2:
+            p = np.full(n, 0.25)
+        elif kind == 3:
+            y[n // 3] = np.nan
+        datasets.append((y, p))
+    got = effective_sample_sizes_second_moments(datasets, chunk=chunk)
+    assert got == [effective_sample_size_second_moments(y, p) for y, p in datasets]
+
+
+def test_autocorrelation_times_of_stacked_datasets_keep_each_datasets_bits():
+    """Many datasets' products stacked in one FFT, the power spectrum taken per dataset: the
+    times equal those of each dataset's own FFT (==). (Taken over all rows at once, NumPy's
+    complex product of a long array rounds some values differently here, and some times then
+    differ in the last bits.)"""
+    from pipeline.stats.autocorrelation import _autocorrelation_times, _times_of_rows
+
+    rng = _rng(1)
+    prods = []
+    for _ in range(8):
+        y, p = _ar1(rng, 0.9, 1400), _ar1(rng, 0.9, 1400)
+        xs = [y - y.mean(), p - p.mean()]
+        prods.append([a * b for i, a in enumerate(xs) for b in xs[i:]])
+    x = np.stack([v for pr in prods for v in pr])
+    ref = [t for pr in prods for t in _autocorrelation_times(pr)]
+    assert _times_of_rows(x, 5.0, 3) == ref

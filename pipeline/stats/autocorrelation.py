@@ -74,6 +74,37 @@ def effective_sample_size_second_moments(*series) -> float:
     return float(min(n, n / max(_autocorrelation_times(prods))))
 
 
+def effective_sample_sizes_second_moments(datasets, c: float = 5.0, chunk: int = 64) -> list:
+    """:func:`effective_sample_size_second_moments` of each dataset (a tuple of equally long
+    series), the same values to the bit: the squares and cross-products of datasets of one
+    length, all finite, go through one FFT per ``chunk`` datasets (each row of a 2-D ``rfft``,
+    and its mean, SD and cumulative sum, is that of the row alone); the others one by one."""
+    prods_all = []
+    for series in datasets:
+        xs = [np.asarray(s, float) - np.nanmean(s) for s in series]
+        prods_all.append([a * b for i, a in enumerate(xs) for b in xs[i:]])
+    return _second_moment_sizes(prods_all, c, chunk)
+
+
+def _second_moment_sizes(prods_all: list, c: float, chunk: int) -> list:
+    """The sizes of :func:`effective_sample_sizes_second_moments` from each dataset's products."""
+    out: list = [None] * len(prods_all)
+    by_len: dict = {}
+    for k, prods in enumerate(prods_all):
+        n = len(prods[0])
+        if n >= 4 and all(len(x) == n and np.isfinite(x).all() for x in prods):
+            by_len.setdefault((n, len(prods)), []).append(k)
+        else:
+            out[k] = float(min(n, n / max(_autocorrelation_times(prods, c))))
+    for (n, m), ks in by_len.items():
+        for a in range(0, len(ks), chunk):
+            part = ks[a : a + chunk]
+            taus = _times_of_rows(np.stack([x for k in part for x in prods_all[k]]), c, m)
+            for j, k in enumerate(part):
+                out[k] = float(min(n, n / max(taus[j * m : (j + 1) * m])))
+    return out
+
+
 def _autocorrelation_times(series, c: float = 5.0) -> list[float]:
     """:func:`integrated_autocorrelation_time` of each series, the same values to the bit:
     equally long finite series go through one FFT (the rows of a 2-D ``rfft`` and their
@@ -82,17 +113,32 @@ def _autocorrelation_times(series, c: float = 5.0) -> list[float]:
     n = len(xs[0]) if xs else 0
     if n < 4 or any(len(x) != n for x in xs) or not all(np.isfinite(x).all() for x in xs):
         return [integrated_autocorrelation_time(x, c) for x in xs]
-    x = np.stack(xs)
+    return _times_of_rows(np.stack(xs), c)
+
+
+def _times_of_rows(x: np.ndarray, c: float = 5.0, group: int | None = None) -> list[float]:
+    """:func:`integrated_autocorrelation_time` of each row of a finite ``(k, n)`` array, the
+    rows through one 2-D FFT (``n >= 4``). The power spectrum is taken ``group`` rows at a time
+    (all at once without): the complex product's vector loop rounds its last elements
+    differently from the others, so the rows of one dataset keep the bits of their own
+    product only when it is taken over those rows."""
+    n = x.shape[1]
     flat = x.std(axis=1) == 0
     x = x - x.mean(axis=1, keepdims=True)
     f = np.fft.rfft(x, 2 * n, axis=-1)
-    acf = np.fft.irfft(f * np.conj(f), axis=-1)[:, :n]
+    if group is None or group >= len(f):
+        power = f * np.conj(f)
+    else:
+        power = np.empty_like(f)
+        for a in range(0, len(f), group):
+            power[a : a + group] = f[a : a + group] * np.conj(f[a : a + group])
+    acf = np.fft.irfft(power, axis=-1)[:, :n]
     with np.errstate(invalid="ignore", divide="ignore"):  # a constant row: 1.0 below
         acf /= acf[:, :1]
         taus = 2.0 * np.cumsum(acf, axis=1) - 1.0
         ok = np.arange(n) >= c * taus
     out = []
-    for k in range(len(xs)):
+    for k in range(len(x)):
         if flat[k]:
             out.append(1.0)
             continue

@@ -49,7 +49,11 @@ from scipy import stats as sst
 
 from ..errors import InputError
 from .apa import apa_chi2, apa_effect, apa_t, format_number
-from .autocorrelation import effective_sample_size_second_moments, integrated_autocorrelation_time
+from .autocorrelation import (
+    effective_sample_size_second_moments,
+    effective_sample_sizes_second_moments,
+    integrated_autocorrelation_time,
+)
 from .result import TestResult
 
 __all__ = [
@@ -360,16 +364,25 @@ def circularity_table(
     y_all = np.asarray(data[yaw].to_numpy(float)[order]).ravel()
     p_all = np.asarray(data[pitch].to_numpy(float)[order]).ravel()
     stats = []
+    pairs = [
+        _pair(
+            y_all[(ends[k - 1] if k else 0) : ends[k]], p_all[(ends[k - 1] if k else 0) : ends[k]]
+        )
+        for k in range(len(keys))
+    ]
+    # effective_sample_size of every dataset, those of one length through shared FFTs
+    ne_auto = None
+    if n_eff == "auto":  # (a dataset of fewer than 4 samples raises below)
+        big = [k for k, (y, _) in enumerate(pairs) if len(y) >= 4]
+        sizes_big = effective_sample_sizes_second_moments([pairs[k] for k in big])
+        ne_auto = dict(zip(big, sizes_big))
     for k, key in enumerate(keys):
         key = key if isinstance(key, tuple) else (key,)
-        a, b = (ends[k - 1] if k else 0), ends[k]
-        y, p = _pair(y_all[a:b], p_all[a:b])
+        y, p = pairs[k]
         # _sphericity and axis_ratio_interval, sharing n' and the covariance eigenvalues
         if len(y) < 4:
             raise InputError(f"isotropy test needs at least 4 samples, got {len(y)}", key="yaw")
-        ne = float(
-            len(y) if n_eff is None else (effective_sample_size(y, p) if n_eff == "auto" else n_eff)
-        )
+        ne = float(len(y) if n_eff is None else (ne_auto[k] if ne_auto is not None else n_eff))
         lam = _eigenvalues(y, p)
         w, stat, axis = _sphericity_of(lam, ne)
         _, lo, hi, _ = _ratio_interval(lam, ne, 1 - 2 * alpha)
