@@ -278,12 +278,22 @@ def _preprocess(inputs: list, labels: list, params: dict, offset: dict) -> tuple
     if stage1:
         t1 = np.concatenate([s[0] for s in stage1])
         c1 = [np.concatenate([s[1][k] for s in stage1]) for k in range(len(stage1[0][1]))]
-        pos1, q1 = np.column_stack(c1[:3]), np.column_stack(c1[3:])
         f1 = np.concatenate([s[2] for s in stage1])
-        del c1
     else:
-        t1, pos1, q1, f1 = np.empty(0), np.empty((0, 3)), np.empty((0, 4)), np.empty(0)
+        t1, f1 = np.empty(0), np.empty(0)
+        c1 = [np.empty(0) for _ in range(7)]
     stage1.clear()
+    # positions and quaternions stay whole 1-D columns: each stack gathers its rows into
+    # its own (T, N, k) block (a whole-study (N, 3) / (N, 4) copy would be a pass over
+    # every sample and its memory fresh pages on top of the columns)
+    pcols, qcols = c1[:3], c1[3:]
+
+    def stacked(cols: list, rows, T: int, n: int) -> np.ndarray:
+        out = np.empty((T * n, len(cols)))
+        for k, c in enumerate(cols):
+            out[:, k] = c[rows]
+        return out.reshape(T, n, len(cols))
+
     var = offset_variants(offset["vector_m"], offset["pooled_sd_m"], offset["sensitivity_sd"])
     L = float(np.linalg.norm(var["nominal"]))
     scale = {
@@ -317,7 +327,8 @@ def _preprocess(inputs: list, labels: list, params: dict, offset: dict) -> tuple
     for i, c in enumerate(counts):
         groups.setdefault((int(st1[i + 1] - st1[i]), round(c.rate_hz, 9)), []).append(i)
     for (n, rate), idx in groups.items():
-        has_q = bool(np.isfinite(q1[rows_of(idx)]).all())
+        g_rows = rows_of(idx)
+        has_q = all(bool(np.isfinite(c[g_rows]).all()) for c in qcols)
         # every step below treats each trial on its own: a group is filtered a few trials
         # at a time, so that the (T, N, ...) stacks and their temporaries stay in the cache
         step = max(1, _STACK_ROWS // max(n, 1))
@@ -325,8 +336,8 @@ def _preprocess(inputs: list, labels: list, params: dict, offset: dict) -> tuple
             part = idx[c0 : c0 + step]
             rows = rows_of(part)
             T = len(part)
-            P = pos1[rows].reshape(T, n, pos1.shape[-1])  # (T, N, 3)
-            Q = q1[rows].reshape(T, n, q1.shape[-1])  # (T, N, 4)
+            P = stacked(pcols, rows, T, n)  # (T, N, 3)
+            Q = stacked(qcols, rows, T, n)  # (T, N, 4)
             F = np.array(f1[rows], dtype=np.uint16).reshape(T, n)  # (T, N), its own copy
             if p["spikes"]:
                 k = max(1, int(round(p["spike_window_s"] * rate / 2)))
