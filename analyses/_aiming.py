@@ -111,12 +111,12 @@ def load(inputs, opts: dict):
             raise InputError(f"eye.parquet lacks columns {', '.join(missing)}", path=eye_p)
         fwd = next((c for c in _FWD_NAMES if all(x in df.columns for x in c)), None)
         if fwd is not None:
-            d = df[list(fwd)].to_numpy(float)
+            d = [df[c].to_numpy(float) for c in fwd]  # columns: one copy below
         elif all(c in df.columns for c in ("qw", "qx", "qy", "qz")):
             d = am.forward_vectors(df[["qw", "qx", "qy", "qz"]].to_numpy(float), opts["forward"])
         else:
             raise InputError("eye.parquet has neither forward_x/y/z nor qw..qz", path=eye_p)
-        eye = df[EYE].to_numpy(float)
+        eye = [df[c].to_numpy(float) for c in EYE]
     else:
         names = inputs.columns("ingested/samples.parquet")
         want = ["trial", "t_s", "sensor", "x_m", "y_m", "z_m", "qw", "qx", "qy", "qz"]
@@ -138,15 +138,25 @@ def load(inputs, opts: dict):
         if win:
             keep = (df["t_s"].to_numpy(float) >= win[0]) & (df["t_s"].to_numpy(float) < win[1])
             df, d, eye = df[keep], d[keep], eye[keep]
-    out = pd.DataFrame({"trial": _trial_ids(df["trial"]), "t_s": df["t_s"].to_numpy(float)})
-    out[EYE] = eye
-    out[DIR] = d
+    out = pd.DataFrame(
+        {
+            "trial": _trial_ids(df["trial"]),
+            "t_s": df["t_s"].to_numpy(float),
+            **dict(zip(EYE, _columns(eye))),
+            **dict(zip(DIR, _columns(d))),
+        }
+    )
     # no attrs: the frame constructor leaves the provenance (tens of kB) behind, which pandas
     # deep-copied into each column taken from the frame read
     bare = pd.DataFrame(trials)
     trials = pd.DataFrame({c: bare[c].to_numpy() for c in bare.columns})
     _LOADED["entry"] = (key, out, trials)
     return out.copy(deep=False), trials.copy(), inputs.provenance()
+
+
+def _columns(a) -> list:
+    """The three columns of an ``(N, 3)`` array (views), or the columns given."""
+    return [a[:, j] for j in range(3)] if isinstance(a, np.ndarray) else list(a)
 
 
 #: the last table :func:`load` built, with its key (one study at a time)
@@ -617,7 +627,9 @@ def _tangent_rows(samples: pd.DataFrame, trials_kept, max_per_trial: int) -> pd.
         yaw[sl], pitch[sl] = am.tangent_columns(tuple(c[sl] for c in d1), f, seg[sl])
     return pd.DataFrame(
         {
-            "trial": g.names[idx].astype(str).astype(object)[seg],
+            # the trial of each row taken from the strings of the trials (one string array;
+            # the column pandas makes of a row-long object array, several times faster)
+            "trial": pd.array(g.names[idx].astype(str), dtype="str").take(seg),
             "t_s": t,
             "yaw_deg": yaw,
             "pitch_deg": pitch,
