@@ -343,14 +343,24 @@ def test_autocorrelation_times_of_stacked_datasets_keep_each_datasets_bits():
     times equal those of each dataset's own FFT (==). (Taken over all rows at once, NumPy's
     complex product of a long array rounds some values differently here, and some times then
     differ in the last bits.)"""
-    from pipeline.stats.autocorrelation import _autocorrelation_times, _times_of_rows
+    from pipeline.stats.autocorrelation import (
+        _autocorrelation_times,
+        _times_of_rows,
+        effective_sample_size_second_moments,
+        effective_sample_sizes_second_moments,
+    )
 
     rng = _rng(1)
-    prods = []
+    prods, datasets = [], []
     for _ in range(8):
         y, p = _ar1(rng, 0.9, 1400), _ar1(rng, 0.9, 1400)
+        datasets.append((y, p))
         xs = [y - y.mean(), p - p.mean()]
         prods.append([a * b for i, a in enumerate(xs) for b in xs[i:]])
     x = np.stack([v for pr in prods for v in pr])
     ref = [t for pr in prods for t in _autocorrelation_times(pr)]
     assert _times_of_rows(x, 5.0, 3) == ref
+    # these datasets' sizes come out different in the last bits without the grouping
+    assert effective_sample_sizes_second_moments(datasets) == [
+        effective_sample_size_second_moments(y, p) for y, p in datasets
+    ]
