@@ -279,3 +279,46 @@ def test_written_records_include_the_files_of_a_written_folder(tmp_path):
     assert got[str(b)][4] == sha256_file(b)  # the record's digest, as hashed afresh
     only = parallel.written_records(cache, [str(other)])
     assert list(only) == [str(other)]
+
+
+_MAPPED = """
+import ctypes, sys
+import numpy as np
+
+class Info(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in (
+        "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split())]
+
+libc = ctypes.CDLL("libc.so.6")
+libc.mallinfo2.restype = Info
+if sys.argv[1] == "keep":
+    from pipeline.run.parallel import keep_freed_memory
+    assert keep_freed_memory()
+before = libc.mallinfo2().hblks
+b = np.ones(5 << 20)  # 40 MiB
+print(libc.mallinfo2().hblks - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_workers_keep_freed_memory_for_their_next_temporaries():
+    """With the workers' allocator setting a 40 MiB temporary comes from the heap (whose
+    freed memory the next temporary reuses) instead of a fresh mapping, which glibc makes for
+    anything over 32 MiB and unmaps on free: glibc's own count of mapped blocks
+    (mallinfo2 hblks)."""
+    root = str(Path(__file__).resolve().parent.parent)
+    env = {**os.environ, "PYTHONPATH": root}
+    env.pop("MALLOC_MMAP_THRESHOLD_", None)
+    env.pop("MALLOC_TRIM_THRESHOLD_", None)
+
+    def mapped(mode: str) -> int:
+        out = subprocess.run(
+            [sys.executable, "-c", _MAPPED, mode], capture_output=True, text=True, env=env
+        )
+        if "mallinfo2" in out.stderr:
+            pytest.skip("no mallinfo2 (glibc before 2.33, or not glibc)")
+        assert out.returncode == 0, out.stderr
+        return int(out.stdout.split()[-1])
+
+    assert mapped("default") == 1
+    assert mapped("keep") == 0
