@@ -237,9 +237,11 @@ def format_rows(
         else:
             groups.setdefault(s, []).append(j)
     for (kind, d, width), cols in groups.items():
-        # the group's columns gathered straight into one contiguous (g, n) block: _cells
-        # then takes its transpose without another copy
-        c = _cells(v.T[cols].T, kind, d, width, nan_b)
+        # the group's columns as one contiguous (g, n) block (a view for a run of columns
+        # of a column-major table, else gathered in one copy): _cells then takes its
+        # transpose without another copy
+        run = cols[-1] - cols[0] == len(cols) - 1
+        c = _cells((v.T[cols[0] : cols[-1] + 1] if run else v.T[cols]).T, kind, d, width, nan_b)
         if c is None:
             return None
         for i, j in enumerate(cols):

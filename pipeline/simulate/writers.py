@@ -335,17 +335,26 @@ def write_motive(
         + "\r\n"
     )
     frame = np.arange(n)
-    vals = [frame[:, None].astype(float), (frame / rate_hz)[:, None]]
+    # the table's columns as the rows of one block: the formatter reads each column, and
+    # each run of columns sharing a format, without gathering copies
+    block = np.empty((2 + 8 * len(names), n))
+    block[0] = frame
+    block[1] = frame / rate_hz
     fmts = ["%d", "%.6f"]
-    for nm in names:
+    for b, nm in enumerate(names):
         p_src, q_src = to_source_frame(bodies[nm]["position"], bodies[nm]["quat"], axes)
         lost = _lost(p_src, q_src)
-        vals += [q_src[:, [1, 2, 3, 0]], p_src, np.where(lost, np.nan, marker_error_m)[:, None]]
+        r = 2 + 8 * b
+        for i, k in enumerate((1, 2, 3, 0)):  # quaternion x y z w
+            block[r + i] = q_src[:, k]
+        for i in range(3):
+            block[r + 4 + i] = p_src[:, i]
+        block[r + 7] = np.where(lost, np.nan, marker_error_m)
         fmts += ["%.6f"] * 8
     # the frame and time columns are the same in every export of a study's trials, the
     # marker error is one value where not lost
     repeat = (0, 1, *range(9, len(fmts), 8))
-    body = _format_rows_bytes(np.concatenate(vals, axis=1), fmts, ",", "\r\n", repeat=repeat)
+    body = _format_rows_bytes(block.T, fmts, ",", "\r\n", repeat=repeat)
     atomic_write_bytes(path, head.encode("utf-8") + body)
 
 
