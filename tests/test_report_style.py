@@ -390,3 +390,78 @@ def test_mathtext_parsed_once_across_saves_and_the_same_bytes(project, monkeypat
     figs = project / "reports" / "m" / "figures"
     for ext in ("png", "svg"):
         assert (figs / f"second.{ext}").read_bytes() == (figs / f"again.{ext}").read_bytes()
+
+
+def _ticked(seed=7):
+    """Ticks that depend on more than the data: two Axes sharing x at widths 1:3 (an automatic
+    locator places as many ticks as fit, and the shared locator asks the Axis it was set on),
+    y values with an offset (the shared formatter keeps it), a log axis with minor ticks, a
+    colour bar, a legend; under constrained layout, which resizes the Axes between its passes
+    (no suptitle: with one, constrained layout places the Axes differently in the last bits
+    from one process to another, with or without this module's keeping)."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed))
+    fig, axes = style.new_figure(
+        1, 3, width="double", sharex=True, gridspec_kw={"width_ratios": [1, 3, 1.5]}
+    )
+    x = np.linspace(0, 97, 40)
+    for k, ax in enumerate(axes[:2]):
+        ax.plot(x, 10000.0 + 0.01 * (k + 1) * rng.normal(size=40), label=f"series {k}")
+    axes[0].sharey(axes[1])
+    axes[1].legend(loc="best")
+    axes[1].set_xlabel(style.axis_label("Time", "s"))
+    sc = axes[2].scatter(x, np.exp(x / 10.0), c=x, s=3)
+    axes[2].set_yscale("log")
+    fig.colorbar(sc, ax=axes[2], label=style.axis_label("Time", "s"))
+    return fig
+
+
+def test_tick_updates_kept_during_a_save_change_no_byte(project, monkeypatch):
+    """While it saves a figure, save_figure updates each Axis' ticks once per view interval,
+    tick space (its own and the shared locator's Axis') and tick settings instead of on every
+    query (constrained layout, the tight box and each file ask every Axis and its shared
+    siblings many times): far fewer updates, and the PNG and SVG are byte for byte those of
+    matplotlib updating the ticks on every query (the keeping switched off); afterwards
+    matplotlib's own method is back."""
+    import contextlib
+
+    from matplotlib.axis import Axis
+
+    calls = []
+    own = Axis._update_ticks
+
+    def counted(self):
+        calls.append(self)
+        return own(self)
+
+    monkeypatch.setattr(Axis, "_update_ticks", counted)
+    fig_dir = project / "reports" / "s" / "figures"
+    style.save_figure(_ticked(), "s", "kept")
+    kept = len(calls)
+    assert Axis._update_ticks is counted
+    monkeypatch.setattr(style, "_text_layouts_kept", contextlib.nullcontext)
+    calls.clear()
+    style.save_figure(_ticked(), "s", "again")
+    assert 0 < 3 * kept < len(calls)
+    for ext in ("png", "svg"):
+        assert (fig_dir / f"kept.{ext}").read_bytes() == (fig_dir / f"again.{ext}").read_bytes()
+
+
+def test_tick_key_follows_the_axis_a_shared_locator_asks():
+    """Two Axes sharing x share the first one's locator, which counts the ticks that fit
+    along the first Axes: narrowing the first changes the second's key (its ticks can change)
+    though the second keeps its size; widening the second changes it too (its own filter)."""
+    fig, (a, b) = style.new_figure(1, 2, width="double", sharex=True)
+    a.plot([0, 100], [0, 1])
+    assert b.xaxis.major.locator.axis is a.xaxis  # matplotlib: the locator of the first
+    before, space_a, space_b = (
+        style._ticks_key(b.xaxis),
+        a.xaxis.get_tick_space(),
+        b.xaxis.get_tick_space(),
+    )
+    assert style._ticks_key(b.xaxis) == before  # a function of the state
+    x0, y0, w, h = a.get_position().bounds
+    a.set_position((x0, y0, w / 4, h))
+    assert b.xaxis.get_tick_space() == space_b and a.xaxis.get_tick_space() < space_a
+    assert style._ticks_key(b.xaxis) != before
+    fig.set_size_inches(fig.get_size_inches() * [2, 1])
+    assert style._ticks_key(b.xaxis) != before

@@ -630,7 +630,18 @@ def _text_layouts_kept():
     dpi, font, antialiasing, hinting and mathtext rcParams, and kept across saves
     (:data:`_MATH_KEPT`): matplotlib keeps its parses per renderer, and every save makes new
     renderers, so each label was parsed again three to six times per figure. A parse is a
-    function of that key (the parser itself is one per class), and its result is only read."""
+    function of that key (the parser itself is one per class), and its result is only read.
+
+    Each Axis' ticks are updated once per :func:`_ticks_key` (view interval, tick space,
+    locators, formatters, scale): matplotlib updates them (places, labels, which to draw) on
+    every query, and constrained layout, the tight box, the spines and each file ask every
+    Axis, and every shared Axis its siblings, again (30 updates per Axis in one save of a
+    figure of three shared Axes). An Axis' last update is kept with the attributes its
+    locators and formatters had after it (shared Axes share those, and a formatter keeps the
+    places it labelled last); a query with the same key gets the same ticks and puts those
+    attributes back, a new key updates again. The ticks hold what the last update set, so
+    nothing else is kept."""
+    from matplotlib.axis import Axis
     from matplotlib.mathtext import MathTextParser
     from matplotlib.text import Text
 
@@ -660,13 +671,72 @@ def _text_layouts_kept():
                 got = _MATH_KEPT[key] = parse(self, s, dpi, prop, antialiased, load_glyph_flags)
             return got
 
+        update = Axis._update_ticks
+        last: dict = {}
+
+        def kept_ticks(self):
+            key = _ticks_key(self)
+            if key is None:
+                return update(self)
+            got = last.get(id(self))
+            if got is not None and got[1] == key:
+                for obj, state in got[3]:
+                    obj.__dict__.update(state)
+                return list(got[2])
+            ticks = update(self)
+            # the objects whose ids the key holds stay alive with it: no other object can
+            # take one of those ids while the key is kept
+            last[id(self)] = (_key_objects(self), key, list(ticks), _ticker_states(self))
+            return ticks
+
         Text._get_layout = kept_layout  # type: ignore[method-assign]
         MathTextParser._parse_cached = kept_parse  # type: ignore[method-assign]
+        Axis._update_ticks = kept_ticks  # type: ignore[method-assign]
         try:
             yield
         finally:
             Text._get_layout = layout  # type: ignore[method-assign]
             MathTextParser._parse_cached = parse  # type: ignore[method-assign]
+            Axis._update_ticks = update  # type: ignore[method-assign]
+
+
+def _ticks_key(axis):
+    """What :meth:`matplotlib.axis.Axis._update_ticks` (the tick places, labels and the
+    ticks to draw) is computed from besides the tick settings: the locators, formatters and
+    scale in use, the Axis' tick lists, and the view interval and the number of ticks that fit
+    along (:meth:`~matplotlib.axis.Axis.get_tick_space`, the only size an automatic locator
+    asks for) of the Axis and of each Axis its locators and formatters ask (a shared Axis
+    shares them with the Axis they were set on); ``None`` (not kept) for a 3D Axes or an Axis
+    without a tick space."""
+    if axis.axes.name == "3d":
+        return None
+    objs = (axis.major.locator, axis.major.formatter, axis.minor.locator, axis.minor.formatter)
+    asked = [axis] + [o.axis for o in objs if o.axis is not None and o.axis is not axis]
+    key: list = [id(o) for o in objs]
+    key += [id(axis._scale), id(axis.__dict__.get("majorTicks"))]
+    key.append(id(axis.__dict__.get("minorTicks")))
+    for a in dict.fromkeys(asked):  # each once, in order
+        lo, hi = a.get_view_interval()  # first, as matplotlib's own: it may autoscale
+        try:
+            space = a.get_tick_space()
+        except NotImplementedError:
+            return None
+        key += [id(a), float(lo), float(hi), space]
+    return tuple(key)
+
+
+def _key_objects(axis) -> list:
+    """The objects whose ids :func:`_ticks_key` takes."""
+    objs = [axis.major.locator, axis.major.formatter, axis.minor.locator, axis.minor.formatter]
+    objs += [axis, axis._scale, axis.__dict__.get("majorTicks"), axis.__dict__.get("minorTicks")]
+    return objs + [o.axis for o in objs[:4]]
+
+
+def _ticker_states(axis) -> list:
+    """The attributes of the axis' locators and formatters as a tick update left them (a
+    formatter keeps the places it last labelled, e.g. for its offset; shared axes share them)."""
+    objs = (axis.major.locator, axis.major.formatter, axis.minor.locator, axis.minor.formatter)
+    return [(o, dict(o.__dict__)) for o in objs]
 
 
 #: mathtext parses kept between saves (:func:`_text_layouts_kept`)
@@ -707,9 +777,11 @@ def _layout_once(fig):
 
     ``savefig`` with ``bbox_inches="tight"`` and a layout engine draws the figure once to lay
     it out and measure it, and again to render it, for each format. Here the layout engine
-    (constrained layout) runs once, in a draw at :data:`DPI` that renders nothing (what
-    ``savefig`` does before its PNG), the tight bounding box is measured once with that
-    renderer and padded by ``savefig.pad_inches``, and the layout engine is then set aside
+    (constrained layout) runs once at :data:`DPI`, after the Axes' aspect is applied as a
+    draw applies it first (``savefig`` runs it in a draw that renders nothing; the draw itself
+    sets nothing the tight box or the files read: the tight box updates the ticks, titles and
+    axis labels itself), the tight bounding box is measured once with that renderer and
+    padded by ``savefig.pad_inches``, and the layout engine is then set aside
     (the axes keep their places), so that the PNG and the SVG are each rendered in one draw.
     The PNG has the pixels of ``savefig(dpi=300, bbox_inches="tight")``
     (tests/test_report_style.py); the SVG is laid out as the PNG is. The caller restores the
@@ -723,7 +795,11 @@ def _layout_once(fig):
         fig.dpi = DPI
         renderer = fig.canvas.get_renderer()
         with renderer._draw_disabled():
-            fig.draw(renderer)
+            fig._get_draw_artists(renderer)  # the Axes' aspect, as a draw applies it first
+            engine = fig.get_layout_engine()
+            if fig.axes and engine is not None:
+                with contextlib.suppress(ValueError):  # as Figure.draw: a layout that fails
+                    engine.execute(fig)
         bbox = None
         if tight:
             pad = matplotlib.rcParams["savefig.pad_inches"]
