@@ -648,3 +648,16 @@ def test_finite_rows_and_take_rows_equal_the_numpy_reductions(rows, cols, data):
     assert np.array_equal(np.signbit(got), np.signbit(ref))  # -0.0 kept
     b = a.reshape(1, rows, cols)  # not 2-D: the plain reduction over the last axis
     assert np.array_equal(am.finite_rows(b), np.isfinite(b).all(axis=-1))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 30), max_size=60), st.integers(0, 2**32 - 1))
+def test_spreader_equals_take_for_ascending_ids(ids, seed):
+    """The per-row spread of per-segment values for ascending segment ids (skipped ids, runs,
+    an empty block) equals ``take`` (the reference), values and -0.0 alike."""
+    g = np.sort(np.asarray(ids, dtype=np.int64))
+    v = np.random.default_rng(seed).normal(size=31)
+    v[3] = -0.0
+    got = am._spreader(g)(v)
+    assert got.shape == g.shape and np.array_equal(got, v.take(g))
+    assert np.array_equal(np.signbit(got), np.signbit(v.take(g)))

@@ -582,6 +582,18 @@ def take_columns(a, mask) -> np.ndarray:
     return out.T
 
 
+def _spreader(g: np.ndarray):
+    """A function giving ``v.take(g)`` of per-segment arrays ``v`` for a block of **ascending**
+    segment ids ``g`` (rows grouped by segment): the ids counted once, then each ``v`` spread
+    by ``np.repeat``, which reads no index per value (the same values)."""
+    if not len(g):
+        return lambda v: np.asarray(v)[:0].copy()
+    first = int(g[0])
+    counts = np.bincount(g - first)
+    stop = first + len(counts)
+    return lambda v: np.repeat(v[first:stop], counts)
+
+
 def unit_columns(x, y, z):
     """``a / |a|`` of the rows given as columns (:func:`as_directions` of 3-vectors, the
     same bits)."""
@@ -612,7 +624,8 @@ def _seg_adcd_cols(seg, n_seg, u, counts):
         mc = tuple(np.ascontiguousarray(m[:, j]) for j in range(3))
         for sl in _blocks(len(seg)):
             g = seg[sl]
-            th[sl] = _angles_cols(tuple(c[sl] for c in u), tuple(c.take(g) for c in mc))
+            at = _spreader(g)
+            th[sl] = _angles_cols(tuple(c[sl] for c in u), tuple(at(c) for c in mc))
         return m, np.degrees(np.bincount(seg, weights=th, minlength=n_seg) / counts), th
 
 
@@ -648,8 +661,10 @@ def _kappa_from_delta(delta: np.ndarray, n: np.ndarray) -> np.ndarray:
 
 def tangent_columns(d, f, g):
     """Yaw and pitch (degrees) of unit rows ``d`` (columns) in the tangent frames ``f[g]``
-    (:func:`tangent_angles`: the contraction with each frame row as ``einsum`` sums it)."""
-    fr = [tuple(np.ascontiguousarray(f[:, j, k]).take(g) for k in range(3)) for j in range(3)]
+    (:func:`tangent_angles`: the contraction with each frame row as ``einsum`` sums it);
+    ``g`` the rows' frame indices in ascending order."""
+    at = _spreader(g)
+    fr = [tuple(at(np.ascontiguousarray(f[:, j, k])) for k in range(3)) for j in range(3)]
     c0, c1, c2 = (_dot3(d, fr[j]) for j in range(3))
     yaw = np.degrees(np.arctan2(c0, c1))
     pitch = np.degrees(np.arctan2(c2, np.hypot(c0, c1)))
@@ -769,7 +784,7 @@ def segment_measures(
                 mu_a = np.bincount(seg, weights=a, minlength=n_seg) / n
                 r2 = np.empty(len(a))
                 for sl in _blocks(len(a)):
-                    r2[sl] = (a[sl] - mu_a.take(seg[sl])) ** 2
+                    r2[sl] = (a[sl] - _spreader(seg[sl])(mu_a)) ** 2
                 out[key] = np.sqrt(np.bincount(seg, weights=r2, minlength=n_seg) / (n - 1))
             out["mean_azimuth_deg"], out["mean_elevation_deg"] = direction_angles(m)
             if t_s is not None:
@@ -801,7 +816,8 @@ def segment_measures(
             u = tuple(np.empty(len(seg)) for _ in range(3))
             for sl in _blocks(len(seg)):
                 g = seg[sl]
-                nr, tg, e0b = ([c.take(g) for c in a] for a in per_seg)
+                at = _spreader(g)
+                nr, tg, e0b = ([at(c) for c in a] for a in per_seg)
                 eb, db = [c[sl] for c in e], [c[sl] for c in d]
                 dn = _dot3(db, nr)
                 s = _dot3([tg[j] - eb[j] for j in range(3)], nr) / dn
