@@ -433,7 +433,7 @@ def _palette_of(rgba, nch: int, image):
         q = image().quantize(
             PNG_COLOURS // 2, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE
         )
-        used = np.flatnonzero(np.bincount(np.asarray(q).ravel(), minlength=256))
+        used = np.flatnonzero(np.asarray(q.histogram(), dtype=np.int64))  # counts per index
         rest = np.array(q.getpalette(rawmode=mode), dtype=np.int32).reshape(-1, nch)[used]
         palette = np.unique(np.concatenate([top, rest]), axis=0)
         near = _nearest(px, palette)
