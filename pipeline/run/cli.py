@@ -133,11 +133,10 @@ def _run(args) -> int:
     names = None if args.all else [args.study]
     if args.all and not all_studies():
         log.info("no studies under studies/")
-    from .parallel import default_jobs, keep_freed_memory
+    from .parallel import default_jobs
 
     if args.jobs is not None and args.jobs < 1:
         raise StudyError(f"--jobs {args.jobs}: expected 1 or more", key="--jobs")
-    keep_freed_memory()  # stages run here too (one after the other), as in the workers
     run_all(
         names,
         only=args.only,
