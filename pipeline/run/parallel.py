@@ -154,35 +154,11 @@ def _init_worker(root: str, level: int, run_pid: int) -> None:
     process stops the run)."""
     threading.Thread(target=_end_with, args=(run_pid,), daemon=True).start()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    keep_freed_memory()
     os.environ["BORESIGHT_ROOT"] = root
     from ..log import setup_logging
 
     setup_logging(quiet=level > logging.INFO)
     logging.getLogger("boresight").setLevel(level)
-
-
-#: glibc ``mallopt`` parameters (malloc.h) and the value given to both
-M_TRIM_THRESHOLD, M_MMAP_THRESHOLD, KEEP_BYTES = -1, -3, 1 << 30
-
-
-def keep_freed_memory() -> bool:
-    """Let this process's allocator keep the memory a stage frees for its next temporaries
-    (glibc: allocations under 1 GiB from the heap, the heap's top returned to the system only
-    above 1 GiB free), instead of mapping each large numpy temporary afresh and faulting its
-    pages in again; the Dask workers get the same (``dask_client_for``). False where the C
-    library is not glibc (nothing is changed)."""
-    import ctypes
-    import ctypes.util
-
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
-        return False
-    return bool(mallopt(M_MMAP_THRESHOLD, KEEP_BYTES)) and bool(
-        mallopt(M_TRIM_THRESHOLD, KEEP_BYTES)
-    )
 
 
 def _end_with(run_pid: int) -> None:
