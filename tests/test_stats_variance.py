@@ -1,4 +1,4 @@
-"""The Fligner-Killeen test of spaam_patterns without scipy.stats, against scipy.stats.fligner
+"""The Fligner-Killeen test without scipy.stats (pipeline.stats.variance), against scipy.stats.fligner
 and a hand calculation."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import scipy.stats
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from analyses.spaam_patterns import fligner_killeen
+from pipeline.stats.variance import fligner_killeen
 
 
 def _bits(x: float) -> int:
