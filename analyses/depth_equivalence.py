@@ -55,6 +55,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
+from pipeline.alongside import stage_threads
 from pipeline.calibration import montecarlo as mc
 from pipeline.calibration.montecarlo import (
     NOISE_MODELS,
@@ -313,7 +314,8 @@ def run(study, params: dict, inputs) -> AnalysisResult:
         z = _z(grid, int(params["iqr_points"]), params["iqr_depth_m"], base, d, variates)
         return float(_iqr(z))
 
-    with ThreadPoolExecutor(2) as ex:  # numpy's loops release the GIL; 2 cores
+    threads = min(2, stage_threads())  # numpy's loops release the GIL
+    with ThreadPoolExecutor(threads) as ex:
         zs = list(ex.map(one, jobs))
         iqr_line = list(ex.map(one_iqr, dists))
     boot = np.random.SeedSequence([int(params["seed"]), 65])
@@ -323,7 +325,7 @@ def run(study, params: dict, inputs) -> AnalysisResult:
         lo, hi = ratio_ci(zm, zf, int(params["n_boot"]), child)
         return float(_iqr(zm)), float(_iqr(zf)), lo, hi
 
-    with ThreadPoolExecutor(2) as ex:  # the draws and sorts release the GIL
+    with ThreadPoolExecutor(threads) as ex:  # the draws and sorts release the GIL
         cis = list(ex.map(iqrs_and_ci, zip(zs, boot.spawn(len(jobs)))))
     rows = []
     for (li, d), (im, if_, lo, hi) in zip(jobs, cis):

@@ -45,6 +45,14 @@ def spare_cpus() -> int:
     return _SPARE[0]
 
 
+def stage_threads() -> int:
+    """Threads a stage running now may compute on: its own and the spare CPUs
+    (:func:`spare_cpus`), at most the CPUs of the machine. In a worker of a run that keeps
+    every CPU busy with stages this is 1: a second thread there competes with the other
+    workers for the same cores and costs more CPU than it saves time."""
+    return max(1, min(1 + spare_cpus(), os.cpu_count() or 1))
+
+
 @contextlib.contextmanager
 def allow(n: int):
     """Let the stages run inside this block use ``n`` CPUs besides this process's."""

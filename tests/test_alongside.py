@@ -118,6 +118,20 @@ def test_a_child_forks_only_while_the_runner_spares_a_cpu():
     assert alongside.spare_cpus() == 0
 
 
+def test_stage_threads_follow_the_spare_cpus(monkeypatch):
+    # one thread unless the runner spares CPUs, and never more than the machine has (hand)
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    assert alongside.stage_threads() == 1
+    with alongside.allow(1):
+        assert alongside.stage_threads() == 2
+    with alongside.allow(5):
+        assert alongside.stage_threads() == 2
+    monkeypatch.setattr(os, "cpu_count", lambda: None)
+    with alongside.allow(3):
+        assert alongside.stage_threads() == 1
+    assert alongside.stage_threads() == 1
+
+
 def test_a_cancelled_child_is_ended():
     job = alongside.start(_collect, 1, 30.0, fork=True)
     pid = job._pid

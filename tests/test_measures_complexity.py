@@ -125,7 +125,10 @@ def test_batched_sample_entropy_equals_one_series_at_a_time(monkeypatch):
     rng = np.random.default_rng(7)
     x = np.cumsum(rng.normal(size=(5, 1500)), axis=1)
     x[2] = 1.0  # constant: NaN, skipped by the count
-    got = sample_entropy(np.diff(x, axis=1), m=2, r=0.2)
+    from pipeline import alongside
+
+    with alongside.allow(1):  # a spare CPU: two threads where the machine has two
+        got = sample_entropy(np.diff(x, axis=1), m=2, r=0.2)
     one = [sample_entropy(np.diff(row), m=2, r=0.2) for row in x]
     np.testing.assert_array_equal(got, np.array(one))
     assert np.isnan(got[2]) and np.isfinite(got[[0, 1, 3, 4]]).all()

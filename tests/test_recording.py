@@ -160,7 +160,10 @@ def test_sensors_shared_among_threads_give_the_same_table(monkeypatch):
     sensors["m3"]["position"][10:20] = 0.0  # all-zero rows of one sensor
     one = build_samples("x.csv", t, sensors, reader="test", axes="RSP")
     monkeypatch.setattr(recording, "PARALLEL_ROWS", 0)
-    two = build_samples("x.csv", t, sensors, reader="test", axes="RSP")
+    from pipeline import alongside
+
+    with alongside.allow(1):  # a spare CPU: two threads where the machine has two
+        two = build_samples("x.csv", t, sensors, reader="test", axes="RSP")
     assert one.table.equals(two.table) and one.counts == two.counts
     assert one.counts.dropouts == 7 + 10  # hand count: row 50 per sensor, 10 zero rows
 

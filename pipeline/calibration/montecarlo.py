@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from ..alongside import stage_threads
 from ..errors import InputError
 from ..log import progress
 from .patterns import (
@@ -1106,7 +1107,8 @@ def run_montecarlo(
         Correspondences (iterations x points) per batched DLT call.
     threads : int, optional
         In-process: chunks run on this many threads (numpy releases the GIL in its array
-        loops); default ``min(2, os.cpu_count())``. The values do not depend on it.
+        loops); default :func:`pipeline.alongside.stage_threads` (1 in a worker of a run that
+        keeps every CPU busy). The values do not depend on it.
 
     Returns
     -------
@@ -1155,7 +1157,7 @@ def run_montecarlo(
                 if cluster is not None:
                     cluster.close()
         else:
-            nt = threads if threads is not None else min(2, os.cpu_count() or 1)
+            nt = threads if threads is not None else stage_threads()
             if nt <= 1:
                 for ci, ch in enumerate(chunks):
                     store(ci, run_chunk(grid, [cells[i] for i in ch]))

@@ -30,6 +30,7 @@ from os import PathLike
 import numpy as np
 import pandas as pd
 
+from ..alongside import stage_threads
 from ..errors import InputError, ReaderError
 from ..geometry.frames import axes_matrix, remap_positions, remap_quaternions  # noqa: F401
 
@@ -312,7 +313,7 @@ def build_samples(
     # There, each sensor's temporaries are also handed back to the system when it is done,
     # or the heap keeps them all and the peak grows by about the input's size again.
     large = n * len(jobs) >= PARALLEL_ROWS
-    workers = min(2, os.cpu_count() or 1) if large else 1
+    workers = min(2, stage_threads()) if large else 1
     build = (
         (lambda job: _sensor_chunks(job, ctx, release=True))
         if large
@@ -616,7 +617,6 @@ def _malloc_trim():
 
 
 def _stem(path: str) -> str:
-    import os
 
     base = os.path.basename(path)
     return base.split(".")[0] if base else "trial"

@@ -45,10 +45,10 @@ exponents and crossover phenomena in nonstationary heartbeat time series. Chaos 
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
+from ..alongside import stage_threads
 from ..errors import InputError
 
 __all__ = ["sample_entropy", "dfa", "default_scales", "antropy_scales"]
@@ -213,7 +213,7 @@ def sample_entropy(x, m: int = 2, r: float = 0.2, r_absolute: bool = False) -> n
     # ones took more CPU in two threads and were no faster on a loaded machine (one thread
     # each). The counts, and so the values, do not depend on it
     long = a.shape[-1] - m > PAIR_LIST_MAX
-    workers = min(2, os.cpu_count() or 1) if len(todo) > 1 and long else 1
+    workers = min(2, stage_threads()) if len(todo) > 1 and long else 1
     if workers > 1:
         from concurrent.futures import ThreadPoolExecutor
 
