@@ -28,6 +28,7 @@ from pipeline.calibration.patterns import (
     crosshair_grid,
     draw_constellations,
     magic_square,
+    normal_variates,
     pattern_depth_levels,
     points_from_screen,
 )
@@ -116,6 +117,29 @@ def test_noise_models_magnitudes():
     off = noise_offsets(rng, (20_000,), 3.0, "fixed")
     ang = np.arctan2(off[:, 1], off[:, 0])
     assert scipy.stats.kstest(ang, scipy.stats.uniform(-np.pi, 2 * np.pi).cdf).pvalue > 0.001
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=hst.integers(0, 2**32 - 1),
+    loc=hst.floats(-1e3, 1e3, allow_nan=False),
+    scale=hst.one_of(hst.just(0.0), hst.floats(1e-9, 1e3)),
+    shape=hst.tuples(hst.integers(0, 40), hst.integers(1, 30)),
+)
+def test_normal_variates_are_numpys_normal(seed, loc, scale, shape):
+    # the draws and the numbers of numpy's Generator.normal to the bit (numpy as reference),
+    # and the generator left in the same state
+    a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+    got = normal_variates(a, loc, scale, shape)
+    want = b.normal(loc, scale, shape)
+    assert got.shape == want.shape and got.dtype == want.dtype
+    assert got.tobytes() == want.tobytes()
+    assert a.random() == b.random()
+
+
+def test_normal_variates_refuse_a_negative_sd():
+    with pytest.raises(InputError, match="standard deviation >= 0"):
+        normal_variates(np.random.default_rng(0), 0.0, -1.0, (3,))
 
 
 def test_homography_2d_matches_opencv():

@@ -37,6 +37,7 @@ from .montecarlo import Display, noise_offsets
 from .patterns import (
     TRANSLATIONAL_AIMING_SD_M,
     crosshair_grid,
+    normal_variates,
     pattern_depth_levels,
     points_from_screen,
 )
@@ -217,7 +218,7 @@ def _simulate(depths, uv, K, noise_px, jitter_m, iterations, rng) -> np.ndarray:
     from .batch import dlt_batch
 
     N = depths.size
-    z = depths[None] + rng.normal(0.0, jitter_m, (iterations, N))
+    z = depths[None] + normal_variates(rng, 0.0, jitter_m, (iterations, N))
     X = points_from_screen(np.broadcast_to(uv, (iterations, N, 2)), z, K)
     x = uv[None] + noise_offsets(rng, (iterations, N), 3.0 * math.sqrt(2.0) * noise_px, "normal")
     C = _eyepoints(dlt_batch(X, x)) * 1000.0

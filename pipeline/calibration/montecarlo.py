@@ -63,6 +63,7 @@ from .patterns import (
     draw_constellation_coordinates,
     draw_constellation_variates,
     eye_points_into,
+    normal_variates,
 )
 
 log = logging.getLogger("boresight.montecarlo")
@@ -268,7 +269,7 @@ def noise_offset_coordinates(
     same draws and numbers, ``cos(a) m`` and ``sin(a) m``)."""
     a = rng.uniform(0.0, 2.0 * np.pi, shape)
     if model == "normal":
-        m = rng.normal(0.0, range_px / 3.0, shape)
+        m = normal_variates(rng, 0.0, range_px / 3.0, shape)
     elif model == "rectangular":
         m = rng.uniform(0.0, range_px, shape)
     elif model == "fixed":
