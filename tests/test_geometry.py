@@ -150,3 +150,52 @@ def test_euler_angles_with_gaps_as_the_readers_pass_them(ang, gaps, order, intri
         ref = Rotation.from_euler(seq, a[ok][:, cols], degrees=True).as_quat()[:, [3, 0, 1, 2]]
         np.testing.assert_allclose(q[ok], ref, atol=1e-12)
         np.testing.assert_allclose(quat_from_euler(seq, a[:, cols])[ok], ref, atol=1e-12)
+
+
+_SEQUENCES = [
+    s
+    for n in (1, 2, 3)
+    for t in __import__("itertools").product("xyz", repeat=n)
+    if all(t[i] != t[i + 1] for i in range(n - 1))
+    for s in ("".join(t), "".join(t).upper())
+]
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.sampled_from(_SEQUENCES),
+    st.booleans(),
+    st.integers(1, 12),
+    st.data(),
+)
+def test_euler_quaternions_are_scipys_to_the_bit(seq, degrees, n, data):
+    """Every intrinsic and extrinsic sequence of 1-3 axes, in degrees and radians, with
+    zeros, negative zeros, half turns and large angles: the bytes of SciPy's
+    Rotation.from_euler(...).as_quat() (scalar first)."""
+    big = 720.0 if degrees else 4 * np.pi
+    special = [0.0, -0.0, 180.0 if degrees else np.pi, 90.0 if degrees else np.pi / 2]
+    angle = st.one_of(st.floats(-big, big, allow_nan=False), st.sampled_from(special))
+    a = data.draw(arrays(float, (n, len(seq)), elements=angle))
+    want = Rotation.from_euler(seq, a, degrees=degrees).as_quat()[:, [3, 0, 1, 2]]
+    got = quat_from_euler(seq, a, degrees=degrees)
+    assert got.shape == want.shape and got.tobytes() == want.tobytes()
+
+
+def test_euler_quaternion_shapes_follow_scipy():
+    # scipy: a row of angles or a scalar (one axis) is one rotation, rows are several
+    for seq, a in (("z", [30.0]), ("ZX", [10.0, 20.0]), ("x", 45.0), ("yx", [[1.0, 2.0]])):
+        want = Rotation.from_euler(seq, a, degrees=True).as_quat()
+        got = quat_from_euler(seq, a)
+        assert got.shape == want.shape
+        np.testing.assert_array_equal(got, want[..., [3, 0, 1, 2]])
+
+
+@pytest.mark.parametrize(
+    "seq, angles, key",
+    [("zz", [[1.0, 2.0]], "seq"), ("xYz", [[1.0, 2.0, 3.0]], "seq"), ("ab", [[1.0, 2.0]], "seq"),
+     ("ZYX", [[1.0, 2.0]], "angles"), ("xyzx", [[1.0, 2.0, 3.0, 4.0]], "angles")],
+)  # fmt: skip
+def test_euler_quaternions_refuse_bad_sequences_and_shapes(seq, angles, key):
+    with pytest.raises(InputError) as e:
+        quat_from_euler(seq, angles)
+    assert e.value.key == key

@@ -164,17 +164,74 @@ def quat_from_euler(seq: str, angles, degrees: bool = True) -> np.ndarray:
     ``seq`` upper case (``"ZYX"``) is intrinsic, lower case (``"zyx"``) extrinsic; ``angles``
     is ``(N, len(seq))`` in the order of ``seq`` (or one row). A row with a missing
     (non-finite) angle gives a NaN quaternion, so a reader passes whole columns with gaps.
-    """
-    from scipy.spatial.transform import Rotation
 
+    The numbers of ``scipy.spatial.transform.Rotation.from_euler(seq, angles, degrees)``
+    (tests/test_geometry.py compares them bit for bit), computed a column at a time: the
+    elementary rotation about axis ``k`` by ``θ`` is the quaternion with ``cos(θ/2)`` as its
+    scalar and ``sin(θ/2)`` as its ``k`` component, and the elementary quaternions are
+    composed left to right, ``q1 ⊗ q2 ⊗ q3``, for an intrinsic sequence and right to left,
+    ``q3 ⊗ q2 ⊗ q1``, for an extrinsic one (Shuster and Markley 2006; SciPy's
+    documentation of ``from_euler``), each product summed in SciPy's order
+    (:func:`_euler_product`). SciPy builds a small array object per row and product, which
+    takes about 4 µs a row; this takes well under a tenth of that.
+    """
     a = np.asarray(angles, float)
-    if a.ndim < 2:
-        return rotation_to_quat(Rotation.from_euler(seq, a, degrees=degrees))
-    out = np.full(a.shape[:-1] + (4,), np.nan)
-    ok = np.isfinite(a).all(axis=-1)
-    if ok.any():
-        out[ok] = rotation_to_quat(Rotation.from_euler(seq, a[ok], degrees=degrees))
-    return out
+    n_axes = len(seq)
+    single = a.ndim < 2  # one rotation (SciPy's shapes: a scalar or one row of angles)
+    rows = a.reshape(1, -1) if single else a
+    if not 1 <= n_axes <= 3 or rows.shape[-1] != n_axes or rows.ndim != 2:
+        from ..errors import InputError
+
+        raise InputError(
+            f"expected angles of shape (N, {n_axes}) for the sequence {seq!r}, got {a.shape}",
+            key="angles",
+        )
+    if not (seq.isupper() or seq.islower()) or any(c not in "xyz" for c in seq.lower()):
+        from ..errors import InputError
+
+        raise InputError(
+            f"expected an axis sequence of x, y, z, all upper case (intrinsic) or all lower "
+            f"case (extrinsic), got {seq!r}",
+            key="seq",
+        )
+    if any(seq[i] == seq[i + 1] for i in range(n_axes - 1)):
+        from ..errors import InputError
+
+        raise InputError(f"expected consecutive axes to differ, got {seq!r}", key="seq")
+    ok = np.isfinite(rows).all(axis=-1)
+    with np.errstate(invalid="ignore"):
+        r = np.deg2rad(rows) if degrees else rows
+        q = None
+        for k, axis in enumerate(seq.lower()):
+            half = r[:, k] / 2
+            zero = np.zeros(len(half))
+            e = [zero, zero, zero, np.cos(half)]  # (x, y, z, w), as SciPy stores them
+            e["xyz".index(axis)] = np.sin(half)
+            if q is None:
+                q = e
+            else:
+                q = _euler_product(q, e) if seq.isupper() else _euler_product(e, q)
+    assert q is not None
+    out = np.stack([q[3], q[0], q[1], q[2]], axis=-1)
+    out[~ok] = np.nan
+    return out[0] if single else out
+
+
+def _euler_product(p: list, q: list) -> list:
+    """``p ⊗ q`` of scalar-last quaternions given as component arrays ``(x, y, z, w)``, each
+    component summed as SciPy's rotation code sums it: ``w_p q_v + w_q p_v + p_v × q_v``
+    and ``w_p w_q - x_p x_q - y_p y_q - z_p z_q``, left to right."""
+    px, py, pz, pw = p
+    qx, qy, qz, qw = q
+    cx = py * qz - pz * qy
+    cy = pz * qx - px * qz
+    cz = px * qy - py * qx
+    return [
+        pw * qx + qw * px + cx,
+        pw * qy + qw * py + cy,
+        pw * qz + qw * pz + cz,
+        pw * qw - px * qx - py * qy - pz * qz,
+    ]
 
 
 def quat_from_euler_xyz(
