@@ -376,3 +376,39 @@ def test_summary_of_a_grid_with_nan_is_computed_as_a_whole():
     # by numpy directly: the IQR and the SD with ddof 1
     assert row["iqr"].iloc[0] == np.percentile(vals, 75) - np.percentile(vals, 25)
     assert math.isclose(row["sd"].iloc[0], np.std(vals, ddof=1), rel_tol=1e-12)
+
+
+def test_cell_statistics_on_two_threads_raise_no_warning():
+    """Rows without a finite value make numpy warn; _stats silences that while it holds its
+    lock, so statistics computed on two threads at once (as the chunks' are) let no
+    RuntimeWarning through, and give the numbers of one call (numpy's nan-functions are the
+    reference of tests/test_montecarlo_equivalence.py)."""
+    import threading
+    import warnings
+
+    from pipeline.calibration.montecarlo import _stats
+
+    rng = np.random.default_rng(8)
+    a = rng.normal(size=(40, 2, 300))
+    a[::3, :, :] = np.nan  # whole rows missing: "Mean of empty slice", "Degrees of freedom"
+    a[1, 0, ::2] = np.nan
+    want = _stats(a, axis=2)
+    got: list = []
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+
+        def work():
+            for _ in range(20):
+                got.append(_stats(a, axis=2))
+
+        threads = [threading.Thread(target=work) for _ in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    assert not [w for w in seen if issubclass(w.category, RuntimeWarning)]
+    assert len(got) == 40
+    for g in got:
+        for k in want:
+            np.testing.assert_array_equal(g[k], want[k])
+    assert np.isnan(want["mean"][0]).all() and np.isfinite(want["mean"][1]).all()

@@ -47,6 +47,7 @@ import itertools
 import logging
 import math
 import os
+import threading
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
@@ -818,19 +819,29 @@ class MonteCarloResult:
         return variance_noise_fits(self.summary())
 
 
+#: held while :func:`_stats` silences numpy's RuntimeWarnings: ``warnings.catch_warnings``
+#: swaps the interpreter's filters for every thread, so two chunks' statistics computed at
+#: once on two threads could restore each other's filters and let a warning through
+_WARNINGS_LOCK = threading.Lock()
+
+
 def _stats(a: np.ndarray, axis: int) -> dict:
-    """nan-aware statistics of ``a`` along ``axis``."""
+    """nan-aware statistics of ``a`` along ``axis`` (at least 2 values along it, as a grid's
+    iterations are). numpy's warnings about rows without a finite value, or with one, are
+    silenced (those rows have NaN statistics) under :data:`_WARNINGS_LOCK`; all-finite data,
+    which raises none, take no lock."""
     import warnings
 
     a = np.moveaxis(a, axis, -1)
     fin = np.isfinite(a)
-    with np.errstate(all="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        if fin.all():  # fast path, same numbers
+    if fin.all():  # fast path, same numbers
+        with np.errstate(all="ignore"):
             q25, q50, q75 = percentiles(a)
             var = a.var(axis=-1, ddof=1)
             mean = a.mean(axis=-1)
-        else:
+    else:
+        with _WARNINGS_LOCK, np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
             a = np.where(fin, a, np.nan)
             # nanpercentile takes every row through a Python loop once any value is NaN; a
             # row without NaN gives np.percentile's numbers there, a row of NaNs NaN
@@ -843,14 +854,14 @@ def _stats(a: np.ndarray, axis: int) -> dict:
                 q[:, part] = np.nanpercentile(a[part], [25, 50, 75], axis=-1)
             var = np.nanvar(a, axis=-1, ddof=1)
             mean = np.nanmean(a, axis=-1)
-        return {
-            "n_finite": fin.sum(axis=-1),
-            "mean": mean,
-            "median": q50,
-            "sd": np.sqrt(var),
-            "variance": var,
-            "iqr": q75 - q25,
-        }
+    return {
+        "n_finite": fin.sum(axis=-1),
+        "mean": mean,
+        "median": q50,
+        "sd": np.sqrt(var),
+        "variance": var,
+        "iqr": q75 - q25,
+    }
 
 
 def percentile_of_sorted(srt: np.ndarray, q: float) -> np.ndarray:
