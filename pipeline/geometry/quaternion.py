@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..errors import InputError
+
 if TYPE_CHECKING:  # scipy is imported where it is used: readers that never convert skip it
     from scipy.spatial.transform import Rotation
 
@@ -180,23 +182,17 @@ def quat_from_euler(seq: str, angles, degrees: bool = True) -> np.ndarray:
     single = a.ndim < 2  # one rotation (SciPy's shapes: a scalar or one row of angles)
     rows = a.reshape(1, -1) if single else a
     if not 1 <= n_axes <= 3 or rows.shape[-1] != n_axes or rows.ndim != 2:
-        from ..errors import InputError
-
         raise InputError(
             f"expected angles of shape (N, {n_axes}) for the sequence {seq!r}, got {a.shape}",
             key="angles",
         )
     if not (seq.isupper() or seq.islower()) or any(c not in "xyz" for c in seq.lower()):
-        from ..errors import InputError
-
         raise InputError(
             f"expected an axis sequence of x, y, z, all upper case (intrinsic) or all lower "
             f"case (extrinsic), got {seq!r}",
             key="seq",
         )
     if any(seq[i] == seq[i + 1] for i in range(n_axes - 1)):
-        from ..errors import InputError
-
         raise InputError(f"expected consecutive axes to differ, got {seq!r}", key="seq")
     ok = np.isfinite(rows).all(axis=-1)
     with np.errstate(invalid="ignore"):

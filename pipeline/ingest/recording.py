@@ -617,6 +617,5 @@ def _malloc_trim():
 
 
 def _stem(path: str) -> str:
-
     base = os.path.basename(path)
     return base.split(".")[0] if base else "trial"
