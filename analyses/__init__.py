@@ -17,6 +17,7 @@ parameters and calls ``run`` as the runner does.
 from __future__ import annotations
 
 import ast
+import copy
 import importlib
 from pathlib import Path
 
@@ -78,6 +79,68 @@ def module_path(name: str) -> Path | None:
     return _HERE / (mod.replace(".", "/") + ".py")
 
 
+#: what :func:`_source_facts` read from an analysis's source, keyed by the source text itself
+#: (so an edited file is parsed again, whatever its times say)
+_SOURCE_FACTS: dict[str, tuple] = {}
+
+#: an INPUTS assignment that is not a literal (or no assignment): import the module instead
+_NOT_LITERAL = object()
+
+
+def _source_facts(p: Path) -> tuple:
+    """``(inputs, defaults)`` of the analysis source ``p``, parsed once per process and text.
+
+    ``inputs``: the literal value of the first top-level ``INPUTS = [...]``, or
+    :data:`_NOT_LITERAL`. ``defaults``: ``{parameter: default}`` for every ``Param(name,
+    type, default, ...)`` call whose name is a string, the first one in :func:`ast.walk`
+    order that gives a default (a third argument or ``default=``); None where that default
+    is not a literal. Workers build the stages of several studies in turn; each used to
+    parse every analysis's source again (about 1 CPU s over a ``make all``)."""
+    text = p.read_text(encoding="utf-8")
+    facts = _SOURCE_FACTS.get(text)
+    if facts is not None:
+        return facts
+    tree = ast.parse(text)
+    inputs = _NOT_LITERAL
+    for node in tree.body:
+        targets = (
+            node.targets
+            if isinstance(node, ast.Assign)
+            else [node.target]
+            if isinstance(node, ast.AnnAssign) and node.value
+            else []
+        )
+        if any(isinstance(t, ast.Name) and t.id == "INPUTS" for t in targets):
+            try:
+                inputs = [str(x) for x in ast.literal_eval(node.value)]
+            except ValueError:
+                pass
+            break
+    defaults: dict = {}
+    for node in ast.walk(tree):
+        if not (
+            isinstance(node, ast.Call)
+            and getattr(node.func, "id", "") == "Param"
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+        ):
+            continue
+        name = node.args[0].value
+        if name in defaults:
+            continue
+        given = node.args[2] if len(node.args) > 2 else None
+        if given is None:
+            given = next((kw.value for kw in node.keywords if kw.arg == "default"), None)
+        if given is None:
+            continue  # no default in this call: a later one may give it
+        try:
+            defaults[name] = ast.literal_eval(given)
+        except ValueError:
+            defaults[name] = None
+    facts = _SOURCE_FACTS[text] = (inputs, defaults)
+    return facts
+
+
 def declared_inputs(name: str, path: Path | None = None) -> list[str]:
     """``INPUTS`` of an analysis, read from its source without importing it (imports of the
     statistics stack cost seconds); falls back to importing when it is not a literal."""
@@ -91,20 +154,9 @@ def declared_inputs(name: str, path: Path | None = None) -> list[str]:
             f"analysis {name!r} is registered but its module {p.name} is missing",
             key="analysis.name",
         )
-    tree = ast.parse(p.read_text(encoding="utf-8"))
-    for node in tree.body:
-        targets = (
-            node.targets
-            if isinstance(node, ast.Assign)
-            else [node.target]
-            if isinstance(node, ast.AnnAssign) and node.value
-            else []
-        )
-        if any(isinstance(t, ast.Name) and t.id == "INPUTS" for t in targets):
-            try:
-                return [str(x) for x in ast.literal_eval(node.value)]
-            except ValueError:
-                break
+    inputs = _source_facts(p)[0]
+    if inputs is not _NOT_LITERAL:
+        return list(inputs)
     try:
         mod = get(name)
     except StudyError:
@@ -122,23 +174,7 @@ def literal_default(name: str, param: str, path: Path | None = None):
     p = path or module_path(name)
     if p is None or not p.is_file():
         return None
-    for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
-        if (
-            isinstance(node, ast.Call)
-            and getattr(node.func, "id", "") == "Param"
-            and node.args
-            and isinstance(node.args[0], ast.Constant)
-            and node.args[0].value == param
-        ):
-            try:
-                if len(node.args) > 2:
-                    return ast.literal_eval(node.args[2])
-                for kw in node.keywords:
-                    if kw.arg == "default":
-                        return ast.literal_eval(kw.value)
-            except ValueError:
-                return None
-    return None
+    return copy.deepcopy(_source_facts(p)[1].get(param))
 
 
 def parameters(name: str) -> tuple:

@@ -236,3 +236,47 @@ def test_raw_reads_are_checked_against_one_listing(tmp_path, monkeypatch):
     (tmp_path / "other.csv").write_text("t\n0\n")
     with pytest.raises(StudyError, match="not among its INPUTS"):
         inp.record(tmp_path / "other.csv")
+
+
+def test_literal_defaults_read_from_source_equal_the_imported_parameters():
+    """``literal_default`` (read from the source, unimported) against the module's own
+    PARAMETERS after import: every literal default a module writes is the value it runs with."""
+    seen = 0
+    for name in sorted(analyses.REGISTRY):
+        mod = analyses.get(name)
+        own = {p.name: p.default for p in mod.PARAMETERS}
+        for pname, default in own.items():
+            got = analyses.literal_default(name, pname)
+            # (None: absent from this module's source, or not a literal there)
+            if got is not None:
+                assert got == default, (name, pname, got, default)
+                seen += 1
+    assert seen > 20  # the check covered the literal defaults of many analyses
+
+
+def test_source_facts_follow_the_text_not_the_file_times(tmp_path):
+    """An analysis source edited in place (its mtime put back) is read again: the memo is
+    keyed by the text. Literal defaults come back as copies a caller may change."""
+    import os
+
+    src = tmp_path / "probe.py"
+    src.write_text(
+        'INPUTS = ["preprocessed"]\n'
+        'PARAMETERS = (Param("bins", int, [1, 2], "bins"), Param("late", int, doc="x"),\n'
+        '              Param("late", int, default=7), Param("odd", int, f(3), "not literal"))\n',
+        encoding="utf-8",
+    )
+    st = src.stat()
+    assert analyses.declared_inputs("probe", src) == ["preprocessed"]
+    first = analyses.literal_default("probe", "bins", src)
+    assert first == [1, 2]
+    first.append(3)  # the caller's copy
+    assert analyses.literal_default("probe", "bins", src) == [1, 2]
+    # the first call that gives a default decides; a default that is not a literal is None
+    assert analyses.literal_default("probe", "late", src) == 7
+    assert analyses.literal_default("probe", "odd", src) is None
+    assert analyses.literal_default("probe", "absent", src) is None
+    src.write_text('INPUTS = ["raw", "ingested"]\n', encoding="utf-8")
+    os.utime(src, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert analyses.declared_inputs("probe", src) == ["raw", "ingested"]
+    assert analyses.literal_default("probe", "bins", src) is None
