@@ -209,6 +209,11 @@ def _bits(a):
         dict(patterns=("Magic",), noise_models=("fixed",), depths_m=(0.0,)),
         dict(cant_deg=(4.0,)),  # a canted display: the interleaved route, then split
         dict(remedy=True),
+        # no noise: the coordinate-first route draws no offsets, the interleaved one adds
+        # the signed zeros it draws
+        dict(noise_px=(0.0,)),
+        dict(noise_px=(0.0,), patterns=("Sequential",), noise_models=("rectangular",)),
+        dict(noise_px=(0.0,), patterns=("Magic",), noise_models=("fixed",)),
     ],
 )
 def test_coordinate_first_inputs_equal_interleaved_ones(kw):
@@ -221,6 +226,8 @@ def test_coordinate_first_inputs_equal_interleaved_ones(kw):
     assert np.array_equal(_bits(np.moveaxis(world, 0, -1)), _bits(X))
     assert np.array_equal(_bits(np.moveaxis(image, 0, -1)), _bits(x))
     assert (H is None and H2 is None) or np.array_equal(_bits(H), _bits(H2))
+    if kw.get("noise_px") == (0.0,):  # the route without offsets was taken
+        assert mc._coordinate_variates(g, cell, mc._cell_rng(g, cell))[3] is None
 
 
 def test_noise_offset_coordinates_by_hand():

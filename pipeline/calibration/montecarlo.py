@@ -522,13 +522,21 @@ def _simulate_inputs(grid: MonteCarloGrid, cell: Cell, variates: dict | None = N
 
 def _coordinate_variates(grid: MonteCarloGrid, cell: Cell, rng: np.random.Generator):
     """:func:`_cell_variates` coordinate-first: ``u, v`` px, the depth variate and the
-    noise offsets along u and v, each (B, N) (the same draws in the same order)."""
+    noise offsets along u and v, each (B, N) (the same draws in the same order).
+
+    A cell without noise (range 0) draws no offsets and gives None for both: every model's
+    magnitude is then +0, so each offset is a signed zero and ``u + du`` is ``u`` to the bit
+    (for every ``u`` but -0, which no screen position is); the offsets are the last draws of
+    the cell's own stream (this path has no remedy), so no other draw moves. The directions'
+    cos and sin were a tenth of a Paper V grid's time."""
     d = grid.display
     B = int(grid.iterations)
     u, v, w = draw_constellation_coordinates(
         cell.pattern, cell.n_points, B, rng, d.width_px, d.height_px, grid.margin,
         grid.depth_jitter_m,
     )  # fmt: skip
+    if float(cell.noise_range_px) == 0.0 and cell.noise_model in NOISE_MODELS:
+        return u, v, w, None, None
     du, dv = noise_offset_coordinates(
         rng, (B, cell.n_points), cell.noise_range_px, cell.noise_model
     )
@@ -576,8 +584,12 @@ def _simulate_into(
         u, v, w, du, dv = _coordinate_variates(grid, cell, rng)
     z = constellation_depths(cell.pattern, cell.n_points, w, grid.near_m, cell.depth_range_m)
     eye_points_into(u, v, z, grid.display.K(), world)
-    np.add(u, du, out=image[0])
-    np.add(v, dv, out=image[1])
+    if du is None:  # no noise (see _coordinate_variates)
+        image[0] = u
+        image[1] = v
+    else:
+        np.add(u, du, out=image[0])
+        np.add(v, dv, out=image[1])
     return None
 
 
