@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy.spatial.transform import Rotation
 
 from pipeline.contract import Param
 from pipeline.errors import InputError
@@ -54,8 +53,11 @@ PARAMETERS = A.PARAMETERS + (
 )
 
 
-def renormalisation(m0) -> Rotation:
-    """Rotation carrying direction ``m0`` to straight ahead (0°, 0°): ``Rx(-e₀) Rz(a₀)``."""
+def renormalisation(m0):
+    """Rotation (``scipy.spatial.transform.Rotation``) carrying direction ``m0`` to straight
+    ahead (0°, 0°): ``Rx(-e₀) Rz(a₀)``."""
+    from scipy.spatial.transform import Rotation
+
     a0, e0 = am.direction_angles(np.asarray(m0, float))
     # direction_from_angles(a, e) = Rz(-a) Rx(e) ŷ, so its inverse is Rx(-e) Rz(a)
     # (scipy composes right to left: Rz(a) is applied first)

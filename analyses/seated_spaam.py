@@ -29,11 +29,13 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import scipy.stats
 
 from pipeline.contract import Param
+from pipeline.lazy import module
 from pipeline.results import AnalysisResult, TestResult
 from pipeline.stats.apa import apa_join, format_number, format_p
+
+sst = module("scipy.stats", __name__, "sst")  # imported on first use
 
 NAME = "seated_spaam"
 INPUTS = ["raw", "param:real_sessions_dir"]
@@ -192,7 +194,7 @@ def run(study, params: dict, inputs) -> AnalysisResult:
         # the skew RQ estimates (the closed form assumes it is 0, thesis 4.2.3), RMS over sessions
         est["skew_rms_px_rq"] = float(np.sqrt((q.skew_px**2).mean()))
         if "t_diff_m" in q and len(q) >= 3:
-            rho, p = scipy.stats.spearmanr(q.depth_range_m, q.t_diff_m)
+            rho, p = sst.spearmanr(q.depth_range_m, q.t_diff_m)
             est["spearman_rho_depth_range_t_diff"] = float(rho)
             tests.append(
                 TestResult(
@@ -224,7 +226,7 @@ def run(study, params: dict, inputs) -> AnalysisResult:
                 "difference_max_abs": np.abs(d).max(),
             }
             if np.any(np.abs(d) > 1e-9 * (1 + np.abs(a[par].to_numpy(float)))):
-                w = scipy.stats.wilcoxon(b[par], a[par])
+                w = sst.wilcoxon(b[par], a[par])
                 row.update(wilcoxon_W=float(w.statistic), p=float(w.pvalue))
                 tests.append(
                     TestResult(

@@ -27,10 +27,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
-from scipy.optimize import minimize
+
+from ..lazy import module
+
+if TYPE_CHECKING:
+    from scipy import optimize
+else:
+    optimize = module("scipy.optimize", __name__, "optimize")  # imported on first use
 
 from ..errors import InputError
 from .montecarlo import Display, noise_offsets
@@ -163,7 +170,7 @@ def design_calibration(
     ]
     best = None
     for x0 in inits:
-        r = minimize(
+        r = optimize.minimize(
             objective,
             x0,
             jac=gradient,

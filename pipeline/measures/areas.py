@@ -20,8 +20,16 @@ hulls. ACM Trans. Math. Softw. 22(4), 469-483 (``scipy.spatial.ConvexHull``).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
+
+from ..lazy import module
+
+if TYPE_CHECKING:
+    from scipy import spatial
+else:
+    spatial = module("scipy.spatial", __name__, "spatial")  # imported on first use
 
 from ..errors import InputError
 from .sway import mean_distance, rms_distance
@@ -56,8 +64,8 @@ def convex_hull_area(positions) -> np.ndarray:
             out[i] = 0.0
             continue
         try:
-            out[i] = ConvexHull(q).volume
-        except QhullError:
+            out[i] = spatial.ConvexHull(q).volume
+        except spatial.QhullError:
             out[i] = 0.0  # degenerate: all points on a line
     return out.reshape(p.shape[:-2]) if p.ndim > 2 else out[0]
 

@@ -55,9 +55,16 @@ variables to quantify standing balance in elderly people. Physiol. Rep. 9(22), e
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import signal as ssig
+
+from ..lazy import module
+
+if TYPE_CHECKING:
+    from scipy import signal as ssig
+else:
+    ssig = module("scipy.signal", __name__, "ssig")  # imported on first use
 
 from ..errors import InputError
 

@@ -21,8 +21,16 @@ signals using principal component analysis. Physiol. Meas. 17, 305-312.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy import stats as sst
+
+from ..lazy import module
+
+if TYPE_CHECKING:
+    from scipy import stats as sst
+else:
+    sst = module("scipy.stats", __name__, "sst")  # imported on first use
 
 from ..errors import InputError
 

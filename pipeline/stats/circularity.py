@@ -43,9 +43,17 @@ Scott, D. W. (1992). Multivariate Density Estimation. Wiley (the bandwidth rule)
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pandas as pd
-from scipy import stats as sst
+
+from ..lazy import module
+
+if TYPE_CHECKING:
+    from scipy import stats as sst
+else:
+    sst = module("scipy.stats", __name__, "sst")  # imported on first use
 
 from ..errors import InputError
 from .apa import apa_chi2, apa_effect, apa_t, format_number

@@ -12,11 +12,17 @@ within-subject test, so each subject contributes one value per level.
 from __future__ import annotations
 
 import itertools
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sst
+
+from ..lazy import module
+
+if TYPE_CHECKING:
+    from scipy import stats as sst
+else:
+    sst = module("scipy.stats", __name__, "sst")  # imported on first use
 
 from ..errors import InputError
 from .apa import apa_chi2, apa_effect, apa_h, apa_signed_rank, apa_u, format_p, seed_text

@@ -30,11 +30,17 @@ confirmatory hypothesis testing: keep it maximal. J. Mem. Lang. 68, 255-278.
 from __future__ import annotations
 
 import warnings
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sst
+
+from ..lazy import module
+
+if TYPE_CHECKING:
+    from scipy import stats as sst
+else:
+    sst = module("scipy.stats", __name__, "sst")  # imported on first use
 
 from ..errors import InputError
 from .apa import apa_coefficient, apa_effect, apa_f, format_number, format_p

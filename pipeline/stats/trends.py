@@ -11,11 +11,17 @@ Kruskal-Wallis test is kept as a labelled replication of the thesis.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sst
+
+from ..lazy import module
+
+if TYPE_CHECKING:
+    from scipy import stats as sst
+else:
+    sst = module("scipy.stats", __name__, "sst")  # imported on first use
 
 from ..errors import InputError
 from .groups import _check, _ss, friedman, kruskal, wide_within

@@ -17,9 +17,16 @@ Two fits of the distances from the centre point:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import optimize
+
+from ..lazy import module
+
+if TYPE_CHECKING:
+    from scipy import optimize
+else:
+    optimize = module("scipy.optimize", __name__, "optimize")  # imported on first use
 
 from ..errors import InputError
 from .apa import seed_text
