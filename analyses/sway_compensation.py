@@ -145,10 +145,11 @@ def run(study, params: dict, inputs) -> AnalysisResult:
     names = A.grouped(samples).names
     win = study.design.get("trial_window_s")
     start_s = win[0] if win else None
-    # (no preload: scipy.optimize, which the tests import, is needed here only for the vMF
-    # concentration of a spread trial; an aiming study has none, and importing it before the
-    # fork would delay the per-trial measures)
-    side = reader.alongside(_bins_and_tests, samples, names, dist, n_bins, width, start_s)
+    # scipy.stats (the tests' and the intervals') is imported once, before the fork: the
+    # child's chain (the bins, then every test) is the longer one
+    side = reader.alongside(
+        _bins_and_tests, samples, names, dist, n_bins, width, start_s, preload=("scipy.stats",)
+    )
     with side:
         table = A.trial_measures(samples, trials, opts, compensate=True)
         opts.update(A.roles(study, {}, opts, table))
