@@ -145,8 +145,9 @@ def run(study, params: dict, inputs) -> AnalysisResult:
     names = A.grouped(samples).names
     win = study.design.get("trial_window_s")
     start_s = win[0] if win else None
-    # scipy.stats (the tests' and the intervals') is imported once, before the fork: the
-    # child's chain (the bins, then every test) is the longer one
+    # scipy.stats is imported once, before the fork, as this module's imports did before they
+    # became lazy (pipeline/lazy.py): left to the processes, the run of this analysis alone was
+    # slower in each of three alternating pairs
     side = reader.alongside(
         _bins_and_tests, samples, names, dist, n_bins, width, start_s, preload=("scipy.stats",)
     )

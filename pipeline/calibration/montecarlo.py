@@ -527,8 +527,8 @@ def _coordinate_variates(grid: MonteCarloGrid, cell: Cell, rng: np.random.Genera
     A cell without noise (range 0) draws no offsets and gives None for both: every model's
     magnitude is then +0, so each offset is a signed zero and ``u + du`` is ``u`` to the bit
     (for every ``u`` but -0, which no screen position is); the offsets are the last draws of
-    the cell's own stream (this path has no remedy), so no other draw moves. The directions'
-    cos and sin were a tenth of a Paper V grid's time."""
+    the cell's own stream (this path has no remedy), so no other draw moves (dlt-sensitivity's
+    48 noise-free cells: 0.27 s of draws, cos and sin)."""
     d = grid.display
     B = int(grid.iterations)
     u, v, w = draw_constellation_coordinates(
